@@ -1,0 +1,60 @@
+"""Exceptions raised by the pure numerics; the FMU glue turns them into FMI errors."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of its allowed range; `key` names the parameter."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.reason = message
+
+
+class InputError(ValueError):
+    """An input value given to a step is unusable (NaN, inf, wrong length)."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.reason = message
+
+
+def require_finite(key: str, value: float) -> float:
+    """Return float(value), or raise ConfigError when it is NaN or infinite."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(key, f"{value!r} is not a number") from exc
+    if not math.isfinite(v):
+        raise ConfigError(key, f"= {v} is not finite; a finite real number is required")
+    return v
+
+
+def require_positive(key: str, value: float, meaning: str) -> float:
+    """Return value when finite and > 0, else raise ConfigError naming the bound."""
+    v = require_finite(key, value)
+    if v <= 0.0:
+        raise ConfigError(key, f"= {v:g} is invalid: {meaning} must be > 0")
+    return v
+
+
+def require_nonnegative(key: str, value: float, meaning: str) -> float:
+    """Return value when finite and >= 0, else raise ConfigError naming the bound."""
+    v = require_finite(key, value)
+    if v < 0.0:
+        raise ConfigError(key, f"= {v:g} is invalid: {meaning} must be >= 0")
+    return v
+
+
+def require_one_of(key: str, value: str, allowed: Iterable[str]) -> str:
+    """Return value when it is one of `allowed`, else raise ConfigError listing them."""
+    options = tuple(allowed)
+    if value not in options:
+        listed = ", ".join(repr(o) for o in options)
+        raise ConfigError(key, f"unknown value {value!r}; valid values are {listed}")
+    return value
