@@ -1,0 +1,122 @@
+"""History functions φ(t, x) that give w on [−τ_max, 0] before the simulation starts."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fmus.common.errors import ConfigError, require_finite
+
+#: Names accepted by the FMU parameter `history`.
+HISTORY_KINDS = ("paper", "zero", "mode", "table")
+
+
+@dataclass(frozen=True)
+class PaperHistory:
+    """φ(t, x) = 2·sin(πx/l)·e^{−7x}·(t + 2): the paper's history (w(0,·) peaks near 0.64)."""
+
+    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
+        """φ(t, x) at the points x [m]."""
+        return 2.0 * np.sin(np.pi * x / l) * np.exp(-7.0 * x) * (t + 2.0)
+
+
+@dataclass(frozen=True)
+class ZeroHistory:
+    """φ ≡ 0."""
+
+    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
+        """φ(t, x) = 0."""
+        return np.zeros_like(x, dtype=float)
+
+
+@dataclass(frozen=True)
+class ModeHistory:
+    """φ(t, x) = amp·e^{lam·t}·sin(k·π·x/l): a single Dirichlet mode growing at rate lam [1/s]."""
+
+    amp: float = 1.0
+    lam: float = 0.0
+    k: int = 1
+
+    def __post_init__(self) -> None:
+        require_finite("history_amp", self.amp)
+        require_finite("history_lambda", self.lam)
+        if int(self.k) != self.k or self.k < 1:
+            raise ConfigError("history_k", f"= {self.k} is invalid: the mode number must be ≥ 1")
+
+    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
+        """φ(t, x) at the points x [m]."""
+        return self.amp * math.exp(self.lam * t) * np.sin(self.k * np.pi * x / l)
+
+
+@dataclass(frozen=True)
+class TableHistory:
+    """φ from a table: values[i, j] = φ(times[i], xs[j]); linear in t and x, zero outside xs."""
+
+    times: tuple[float, ...]
+    xs: tuple[float, ...]
+    values: tuple[tuple[float, ...], ...]
+    _t: np.ndarray = field(init=False, repr=False, compare=False)
+    _x: np.ndarray = field(init=False, repr=False, compare=False)
+    _v: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times, dtype=float)
+        x = np.asarray(self.xs, dtype=float)
+        v = np.asarray(self.values, dtype=float)
+        if t.ndim != 1 or x.ndim != 1 or v.shape != (t.size, x.size) or t.size == 0 or x.size < 2:
+            raise ConfigError(
+                "history_table",
+                f"needs ≥ 1 time and ≥ 2 positions with values of shape (times, positions); "
+                f"got {t.size} times, {x.size} positions, values {v.shape}",
+            )
+        if not (np.isfinite(t).all() and np.isfinite(x).all() and np.isfinite(v).all()):
+            raise ConfigError("history_table", "holds a value that is not finite")
+        if np.any(np.diff(t) <= 0.0) or np.any(np.diff(x) <= 0.0):
+            raise ConfigError("history_table", "times and positions must increase strictly")
+        object.__setattr__(self, "_t", t)
+        object.__setattr__(self, "_x", x)
+        object.__setattr__(self, "_v", v)
+
+    @property
+    def t_range(self) -> tuple[float, float]:
+        """(first, last) table time [s]."""
+        return float(self._t[0]), float(self._t[-1])
+
+    @property
+    def x_range(self) -> tuple[float, float]:
+        """(first, last) table position [m]."""
+        return float(self._x[0]), float(self._x[-1])
+
+    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
+        """φ(t, x): linear in t between rows, linear in x, zero outside the positions."""
+        if self._t.size == 1:
+            row = self._v[0]
+        else:
+            i = int(np.clip(np.searchsorted(self._t, t) - 1, 0, self._t.size - 2))
+            s = (t - self._t[i]) / (self._t[i + 1] - self._t[i])
+            s = min(max(s, 0.0), 1.0)
+            row = (1.0 - s) * self._v[i] + s * self._v[i + 1]
+        return np.interp(x, self._x, row, left=0.0, right=0.0)
+
+
+History = PaperHistory | ZeroHistory | ModeHistory | TableHistory
+
+
+def load_history_table(path: str | Path) -> TableHistory:
+    """Read a CSV whose header is `t, x1, x2, …` and whose rows are `t, φ(t,x1), φ(t,x2), …`."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError("history_table", f"file {str(p)!r} does not exist")
+    try:
+        with p.open(encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+            xs = tuple(float(h) for h in header[1:])
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(
+            "history_table", f"cannot read {str(p)!r}: {exc}; expected a CSV 't, x1, x2, …'"
+        ) from exc
+    return TableHistory(times=tuple(data[:, 0]), xs=xs, values=tuple(tuple(r) for r in data[:, 1:]))

@@ -1,0 +1,123 @@
+"""Configuration refusals name the parameter and its bound; inputs and state are checked."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.common.errors import ConfigError, InputError
+from fmus.plant.buffer import HistoryBuffer
+from fmus.plant.config import PlantConfig
+from fmus.plant.core import PlantCore
+from fmus.plant.delay import ConstantDelay, SineDelay, TableDelay, parse_table
+from fmus.plant.history import TableHistory
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "key", "phrase"),
+    [
+        ({"a1": 0.0}, "a1", "> 0"),
+        ({"a1": -1.0}, "a1", "> 0"),
+        ({"a2": math.nan}, "a2", "not finite"),
+        ({"a3": math.inf}, "a3", "not finite"),
+        ({"eps": 0.0}, "eps", "> 0"),
+        ({"eps": 0.5}, "eps", "2ε < l"),
+        ({"n_cells": 20}, "n_cells", "n_cells ≥ 29"),
+        ({"dt_max": -0.1}, "dt_max", "> 0"),
+        ({"l": math.nan}, "l", "not finite"),
+        ({"sensor": "three_point"}, "sensor", "'exact', 'two_point'"),
+    ],
+)
+def test_bad_parameters_are_named(kwargs, key, phrase):
+    with pytest.raises(ConfigError) as err:
+        PlantConfig(**kwargs)
+    assert err.value.key == key
+    assert phrase in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("make", "key", "phrase"),
+    [
+        (lambda: ConstantDelay(-1.0), "tau", ">= 0"),
+        (lambda: SineDelay(2.0, 0.5, 2.0), "tau_omega", "τ'(t) ≤ η < 1"),
+        (lambda: SineDelay(0.3, 0.5, 1.0), "tau_amp", "τ(t) ≥ 0"),
+        (lambda: TableDelay((0.0, 1.0), (1.0, 2.5)), "tau_table", "τ'(t) ≤ η < 1"),
+        (lambda: TableDelay((0.0, 1.0), (1.0, -0.5)), "tau_table", "≥ 0"),
+        (lambda: TableDelay((1.0, 0.0), (1.0, 1.0)), "tau_table", "increase"),
+    ],
+)
+def test_bad_delays_name_the_bound(make, key, phrase):
+    with pytest.raises(ConfigError) as err:
+        make()
+    assert err.value.key == key
+    assert phrase in str(err.value)
+
+
+def test_delay_profiles_and_table_parsing():
+    d = TableDelay(*parse_table("tau_table", "0:2, 4:3, 8:2.5"))
+    assert d(2.0) == pytest.approx(2.5) and d(-1) == 2.0 and d(100) == 2.5
+    assert d.tau_max == 3.0 and d.eta == pytest.approx(0.25)
+    s = SineDelay(2.0, 0.5, 1.0)
+    assert s.tau_max == 2.5 and s.eta == 0.5
+    with pytest.raises(ConfigError, match="tau_table"):
+        parse_table("tau_table", "0:2, 4")
+
+
+def test_history_table_must_cover_the_delay():
+    hist = TableHistory(times=(-1.0, 0.0), xs=(0.0, 1.0), values=((0, 0), (0, 0)))
+    with pytest.raises(ConfigError) as err:
+        PlantConfig(history=hist)
+    assert err.value.key == "history_table" and "[-2, 0]" in str(err.value)
+
+
+def test_nan_input_is_refused_and_changes_nothing():
+    core = PlantCore(PlantConfig())
+    before = core.snapshot()
+    for key, args in (
+        ("u[2]", (np.array([0.2, 0.8]), np.zeros(2), np.array([0.0, math.nan]))),
+        ("theta[1]", (np.array([math.inf, 0.8]), np.zeros(2), np.zeros(2))),
+        ("theta_dot[1]", (np.array([0.2, 0.8]), np.array([math.nan, 0]), np.zeros(2))),
+    ):
+        with pytest.raises(InputError) as err:
+            core.step(0.0, 0.01, *args)
+        assert err.value.key == key and "not finite" in str(err.value)
+    after = core.snapshot()
+    for k in before:
+        assert np.array_equal(before[k], after[k])
+
+
+def test_snapshot_restore_is_bit_exact():
+    core = PlantCore(PlantConfig(delay=SineDelay(1.0, 0.3, 1.0)))
+    th, thd, u = np.array([0.2, 0.8]), np.array([0.1, -0.1]), np.array([-1.0, -2.0])
+    for k in range(150):
+        core.step(k * 0.01, 0.01, th, thd, u)
+    snap = core.snapshot()
+    for k in range(150, 300):
+        core.step(k * 0.01, 0.01, th, thd, u)
+    first = core.field.copy()
+    core.restore(snap)
+    for k in range(150, 300):
+        core.step(k * 0.01, 0.01, th, thd, u)
+    assert np.array_equal(first, core.field)
+
+
+def test_buffer_memory_scales_with_cells_times_delay_over_step():
+    sizes = {}
+    for n_cells, dt in ((200, 0.01), (2000, 0.01), (200, 0.005)):
+        buf = HistoryBuffer(n_cells - 1, 2.0, dt)
+        sizes[(n_cells, dt)] = buf.capacity * (n_cells - 1)
+    assert sizes[(2000, 0.01)] / sizes[(200, 0.01)] == pytest.approx(10, rel=0.01)
+    assert sizes[(200, 0.005)] / sizes[(200, 0.01)] == pytest.approx(2, rel=0.02)
+
+
+def test_buffer_keeps_only_what_the_delay_needs():
+    core = PlantCore(PlantConfig())
+    zero = np.zeros(2)
+    cap = core._buffer.capacity
+    for k in range(1000):
+        core.step(k * 0.01, 0.01, zero + 0.5, zero, zero)
+    times = core._buffer.ordered_times()
+    assert core._buffer.capacity == cap
+    assert times[0] <= core.t - 2.0 < times[1]

@@ -1,0 +1,44 @@
+"""Helpers shared by the tests: convergence orders and an independent scalar DDE solve."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+
+def observed_order(errors: list[float], ratio: float = 2.0) -> list[float]:
+    """log_ratio(e_k / e_{k+1}) for successive refinements by `ratio`."""
+    return [math.log(a / b, ratio) for a, b in itertools.pairwise(errors)]
+
+
+def scalar_dde(
+    mu: float, a3: float, tau, phi, t_end: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Independent solve of q' = mu q + a3 q(t − τ(t)), q = phi on t ≤ 0, by RK4 on a fine grid."""
+    n = round(t_end / dt)
+    ts = np.arange(n + 1) * dt
+    q = np.zeros(n + 1)
+    q[0] = phi(0.0)
+
+    def past(s: float, k: int) -> float:
+        if s <= 0.0:
+            return phi(s)
+        # cubic Hermite would be overkill: dt is tiny and the history is smooth.
+        j = min(int(s / dt), k - 1) if k > 0 else 0
+        j = max(j, 0)
+        r = (s - ts[j]) / dt
+        return (1 - r) * q[j] + r * q[j + 1] if j + 1 <= k else q[j]
+
+    def rhs(s: float, qs: float, k: int) -> float:
+        return mu * qs + a3 * past(s - tau(s), k)
+
+    for k in range(n):
+        t = ts[k]
+        k1 = rhs(t, q[k], k)
+        k2 = rhs(t + dt / 2, q[k] + dt / 2 * k1, k)
+        k3 = rhs(t + dt / 2, q[k] + dt / 2 * k2, k)
+        k4 = rhs(t + dt, q[k] + dt * k3, k)
+        q[k + 1] = q[k] + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ts, q
