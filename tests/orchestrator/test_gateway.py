@@ -1,0 +1,573 @@
+"""Tests for the C FMI 2.0 gateway that orchestrator.gateway installs into pythonfmu FMUs.
+
+Everything that loads an FMU binary runs in a subprocess (this file executed as a
+script, see ``_run_scenario``), so a segfault fails one test instead of killing pytest.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from orchestrator.gateway import GatewayBuildError, install_gateway
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+MODULE_NAME = "gw_probe_slave"
+MODEL_IDENTIFIER = "GwProbe"
+INNER_ARCNAME = "binaries/linux64/pythonfmu/libpythonfmu-export.so"
+OUTER_ARCNAME = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+
+MODE_NORMAL = 0
+MODE_ERROR_IN_INIT = 1
+MODE_ERROR_IN_STEP = 2
+MODE_WARNING_IN_INIT = 3
+MODE_FORMAT_CHARS = 4
+MODE_RAISE_IN_STEP = 5
+MODE_RAISE_IN_INIT = 6
+
+FORMAT_TEXT = "format probe %s %n %d %x %%"
+
+SLAVE_SOURCE = textwrap.dedent(
+    f'''
+    """Probe model for the gateway tests."""
+
+    from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+    from pythonfmu.enums import Fmi2Status
+
+
+    class {MODEL_IDENTIFIER}(Fmi2Slave):
+        """Doubles its input; ``mode`` selects a misbehaviour."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.u = 1.0
+            self.y = 0.0
+            self.steps = 0
+            self.mode = 0
+            self.register_variable(Real("u", causality=Fmi2Causality.input))
+            self.register_variable(
+                Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+            )
+            self.register_variable(
+                Integer(
+                    "steps",
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.exact,
+                )
+            )
+            self.register_variable(
+                Integer(
+                    "mode", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable
+                )
+            )
+
+        def exit_initialization_mode(self):
+            self.log("probe: exit_initialization_mode")
+            if self.mode == {MODE_ERROR_IN_INIT}:
+                self.log("probe: bad parameter mode", Fmi2Status.error)
+            elif self.mode == {MODE_WARNING_IN_INIT}:
+                self.log("probe: suspicious parameter", Fmi2Status.warning)
+            elif self.mode == {MODE_FORMAT_CHARS}:
+                self.log("ok {FORMAT_TEXT}")
+                self.log("warn {FORMAT_TEXT}", Fmi2Status.warning)
+            elif self.mode == {MODE_RAISE_IN_INIT}:
+                raise ValueError("probe boom in exit_initialization_mode")
+            return True
+
+        def do_step(self, current_time, step_size):
+            self.y = 2.0 * self.u
+            self.steps += 1
+            if self.mode == {MODE_ERROR_IN_STEP}:
+                self.log("probe: NaN input", Fmi2Status.error)
+                return False
+            if self.mode == {MODE_RAISE_IN_STEP}:
+                raise RuntimeError("probe boom in do_step")
+            return True
+    '''
+)
+
+
+# --------------------------------------------------------------------------- scenario runner
+# Runs in a fresh interpreter: ``python test_gateway.py '<json>'`` prints one JSON line.
+
+
+def _log_collector(report: dict) -> Callable[[int, bytes, int, bytes, bytes], None]:
+    """Return an FMI logger callback that appends each message to ``report["logs"]``."""
+
+    def log(env: int, instance_name: bytes, status: int, category: bytes, message: bytes) -> None:
+        report["logs"].append(
+            {
+                "instance": (instance_name or b"").decode("utf-8", "replace"),
+                "status": status,
+                "category": (category or b"").decode("utf-8", "replace"),
+                "message": (message or b"").decode("utf-8", "replace"),
+            }
+        )
+
+    return log
+
+
+def _scenario(spec: dict) -> dict:
+    """Load the FMU described by ``spec`` through fmpy and report statuses, outputs and logs."""
+    from fmpy import calloc, extract, free, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    report: dict = {"logs": [], "calls": {}}
+    if spec.get("simulate"):
+        return _simulate(spec, report)
+    unzip = Path(spec["unzip"])
+    extract(spec["fmu"], unzipdir=unzip)
+    for relative in spec.get("delete", []):
+        (unzip / relative).unlink()
+    md = read_model_description(spec["fmu"])
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+
+    callbacks = fmi2CallbackFunctions()
+    if not spec.get("no_logger"):
+        callbacks.logger = fmi2CallbackLoggerTYPE(_log_collector(report))
+        addLoggerProxy(ctypes.byref(callbacks))  # native proxy: printf-formats, then calls ours
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+    slave = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=str(unzip),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="probe",
+    )
+
+    def status(name: str, function: Callable[..., object], *args: object) -> int:
+        try:
+            result = function(*args)
+            code = 0 if result is None else int(result)
+        except FMICallException as exc:
+            code = exc.status
+        report["calls"][name] = code
+        return code
+
+    report["version"] = slave.getVersion()
+    report["platform"] = slave.getTypesPlatform()
+    if spec.get("null_checks"):
+        report["null_component"] = {
+            "doStep": status("null_doStep", slave.fmi2DoStep, None, 0.0, 1.0, 1),
+            "exitInit": status("null_exitInit", slave.fmi2ExitInitializationMode, None),
+            "setDebugLogging": status("null_setDebug", slave.fmi2SetDebugLogging, None, 1, 0, None),
+        }
+        slave.fmi2FreeInstance(None)
+
+    resources = unzip / "resources"
+    locations = {
+        "as_uri": resources.as_uri(),
+        "single_slash": "file:" + str(resources),
+        "localhost": "file://localhost" + str(resources),
+        "plain": str(resources),
+        "missing": (unzip / "no-such-dir").as_uri(),
+        "null": None,
+    }
+    location = locations[spec.get("uri", "as_uri")]
+    report["location"] = location
+    slave.callbacks = callbacks
+    slave.component = slave.fmi2Instantiate(
+        b"probe",
+        1,
+        md.guid.encode(),
+        None if location is None else location.encode(),
+        ctypes.byref(callbacks),
+        0,
+        1 if spec.get("logging_on", True) else 0,
+    )
+    report["instantiated"] = bool(slave.component)
+    if not slave.component:
+        return report
+
+    c = slave.component
+    if "debug_categories" in spec:
+        categories = [name.encode() for name in spec["debug_categories"]]
+        array = (ctypes.c_char_p * max(len(categories), 1))(*categories)
+        on = 1 if spec.get("debug_on", True) else 0
+        status("setDebugLogging", slave.fmi2SetDebugLogging, c, on, len(categories), array)
+
+    def run() -> None:
+        if status("setupExperiment", slave.fmi2SetupExperiment, c, 0, 0.0, 0.0, 0, 0.0) > 2:
+            return
+        if status("enterInit", slave.fmi2EnterInitializationMode, c) > 2:
+            return
+        slave.setInteger([vr["mode"]], [spec.get("mode", MODE_NORMAL)])
+        if status("exitInit", slave.fmi2ExitInitializationMode, c) > 2:
+            return
+        slave.setReal([vr["u"]], [3.0])
+        if status("doStep", slave.fmi2DoStep, c, 0.0, 0.5, 1) > 2:
+            return
+        report["y"] = slave.getReal([vr["y"]])[0]
+        report["steps"] = slave.getInteger([vr["steps"]])[0]
+        if spec.get("state"):
+            state = slave.getFMUstate()
+            serialized = slave.serializeFMUstate(state)
+            status("doStep2", slave.fmi2DoStep, c, 0.5, 0.5, 0)
+            report["steps_after_second_step"] = slave.getInteger([vr["steps"]])[0]
+            status("setFMUstate", slave.fmi2SetFMUstate, c, state)
+            report["steps_after_restore"] = slave.getInteger([vr["steps"]])[0]
+            slave.freeFMUstate(state)
+            restored = slave.deSerializeFMUstate(serialized)
+            status("doStep3", slave.fmi2DoStep, c, 0.5, 0.5, 0)
+            status("setFMUstate2", slave.fmi2SetFMUstate, c, restored)
+            report["steps_after_deserialize"] = slave.getInteger([vr["steps"]])[0]
+            slave.freeFMUstate(restored)
+        status("terminate", slave.fmi2Terminate, c)
+
+    run()
+    if max(report["calls"].values()) < 4:  # after fmi2Fatal nothing may be called, not even free
+        slave.fmi2FreeInstance(c)
+        report["freed"] = True
+    return report
+
+
+def _simulate(spec: dict, report: dict) -> dict:
+    """Run the FMU end to end with ``fmpy.simulate_fmu`` and report the final output."""
+    from fmpy import simulate_fmu
+
+    result = simulate_fmu(
+        spec["fmu"],
+        stop_time=1.0,
+        output_interval=0.25,
+        start_values={"u": 2.5},
+        output=["y", "steps"],
+        debug_logging=True,
+        logger=_log_collector(report),
+    )
+    report["y"] = float(result["y"][-1])
+    report["steps"] = int(result["steps"][-1])
+    return report
+
+
+def _run_scenario(tmp_path: Path, fmu: Path, spec: dict[str, object]) -> dict:
+    """Run ``_scenario`` in a subprocess; fail (not crash) on a signal or non-zero exit."""
+    spec = {"unzip": str(tmp_path / "unzipped"), **spec, "fmu": str(fmu)}
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
+    result = subprocess.run(
+        [sys.executable, __file__, json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, (
+        f"scenario {spec} died with exit code {result.returncode}\n"
+        f"stdout:\n{result.stdout}\nstderr:\n{result.stderr}"
+    )
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def _messages(report: dict, status: int | None = None) -> list[str]:
+    """Return the logged messages, optionally only those with ``status``."""
+    return [e["message"] for e in report["logs"] if status is None or e["status"] == status]
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="session")
+def raw_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Build the probe FMU with plain pythonfmu (no gateway) once per session."""
+    from pythonfmu.builder import FmuBuilder
+
+    source_dir = tmp_path_factory.mktemp("probe_src")
+    script = source_dir / f"{MODULE_NAME}.py"
+    script.write_text(SLAVE_SOURCE)
+    out_dir = tmp_path_factory.mktemp("probe_raw")
+    try:
+        fmu = FmuBuilder.build_FMU(
+            script,
+            dest=out_dir / f"{MODEL_IDENTIFIER}.fmu",
+            canGetAndSetFMUstate=True,
+            canSerializeFMUstate=True,
+        )
+    finally:
+        while str(source_dir) in sys.path:
+            sys.path.remove(str(source_dir))
+        sys.modules.pop(MODULE_NAME, None)
+    return Path(fmu)
+
+
+@pytest.fixture(scope="session")
+def gateway_fmu(raw_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The probe FMU with the gateway installed (session-wide, read-only)."""
+    fmu = tmp_path_factory.mktemp("probe_gw") / raw_fmu.name
+    shutil.copy2(raw_fmu, fmu)
+    install_gateway(fmu)
+    return fmu
+
+
+# --------------------------------------------------------------------------- installation
+
+
+def test_install_layout_and_idempotence(raw_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / raw_fmu.name
+    shutil.copy2(raw_fmu, fmu)
+    with zipfile.ZipFile(raw_fmu) as z:
+        original = {i.filename: z.read(i) for i in z.infolist()}
+    pythonfmu_binary = original[OUTER_ARCNAME]
+
+    install_gateway(fmu)
+    install_gateway(fmu)  # must rebuild the gateway, not wrap it in itself
+
+    with zipfile.ZipFile(fmu) as z:
+        installed = {i.filename: z.read(i) for i in z.infolist()}
+        assert z.testzip() is None
+    # Other platforms' plain pythonfmu binaries are dropped: they would report errors as OK.
+    other_platforms = {n for n in original if n.startswith("binaries/") and "/linux64/" not in n}
+    assert other_platforms  # pythonfmu ships a win64 binary; the check below must bite
+    assert set(installed) == (set(original) - other_platforms) | {INNER_ARCNAME}
+    assert installed[INNER_ARCNAME] == pythonfmu_binary
+    assert installed[OUTER_ARCNAME] != pythonfmu_binary
+    assert b"FMI2_PYTHONFMU_GATEWAY_V1" in installed[OUTER_ARCNAME]
+    for name, data in original.items():
+        if name != OUTER_ARCNAME and name not in other_platforms:
+            assert installed[name] == data, name
+    assert [p.name for p in tmp_path.iterdir()] == [fmu.name]  # no temp files left behind
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="nm not available")
+def test_gateway_exports_only_fmi2_functions(gateway_fmu: Path, tmp_path: Path) -> None:
+    library = tmp_path / "gateway.so"
+    with zipfile.ZipFile(gateway_fmu) as z:
+        library.write_bytes(z.read(OUTER_ARCNAME))
+    out = subprocess.run(
+        ["nm", "-D", "--defined-only", str(library)], capture_output=True, text=True, check=True
+    ).stdout
+    exported = {line.split()[-1] for line in out.splitlines() if line.strip()}
+    expected = {
+        "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
+        "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
+        "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal",
+        "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal", "fmi2SetInteger",
+        "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
+        "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate",
+        "fmi2DeSerializeFMUstate", "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives",
+        "fmi2GetRealOutputDerivatives", "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus",
+        "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus",
+    }  # fmt: skip
+    assert exported == expected
+
+
+def test_missing_compiler_raises(raw_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / raw_fmu.name
+    shutil.copy2(raw_fmu, fmu)
+    with pytest.raises(GatewayBuildError, match="not found"):
+        install_gateway(fmu, cc="no-such-compiler-xyz")
+    assert fmu.read_bytes() == raw_fmu.read_bytes()
+
+
+def test_compiler_failure_reports_stderr_and_leaves_fmu_alone(
+    raw_fmu: Path, tmp_path: Path
+) -> None:
+    fmu = tmp_path / raw_fmu.name
+    shutil.copy2(raw_fmu, fmu)
+    fake_cc = tmp_path / "fake-cc"
+    fake_cc.write_text("#!/bin/sh\necho 'fake compiler exploded' >&2\nexit 1\n")
+    fake_cc.chmod(0o755)
+    with pytest.raises(GatewayBuildError, match="fake compiler exploded"):
+        install_gateway(fmu, cc=str(fake_cc))
+    assert fmu.read_bytes() == raw_fmu.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([fmu.name, fake_cc.name])
+
+
+def test_fmu_without_linux_binary_raises(raw_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / "nolinux.fmu"
+    with zipfile.ZipFile(raw_fmu) as src, zipfile.ZipFile(fmu, "w") as dst:
+        for info in src.infolist():
+            if not info.filename.startswith("binaries/linux64/"):
+                dst.writestr(info, src.read(info))
+    with pytest.raises(GatewayBuildError, match="no linux64 binary"):
+        install_gateway(fmu)
+
+
+def test_validate_fmu_has_no_problems(gateway_fmu: Path) -> None:
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(gateway_fmu)) == []
+
+
+# --------------------------------------------------------------------------- runtime behaviour
+
+
+def test_normal_run_is_ok_and_correct(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_NORMAL, "state": True})
+    assert report["instantiated"]
+    assert report["version"] == "2.0"
+    assert report["platform"] == "default"
+    assert {k: v for k, v in report["calls"].items() if not k.startswith("null_")} == {
+        "setupExperiment": 0,
+        "enterInit": 0,
+        "exitInit": 0,
+        "doStep": 0,
+        "doStep2": 0,
+        "setFMUstate": 0,
+        "doStep3": 0,
+        "setFMUstate2": 0,
+        "terminate": 0,
+    }
+    assert report["y"] == 6.0
+    assert report["steps"] == 1
+    assert report["steps_after_second_step"] == 2
+    assert report["steps_after_restore"] == 1  # FMU state pointers pass through
+    assert report["steps_after_deserialize"] == 1
+    assert report.get("freed")
+    # debug logging on: the OK message is forwarded, under the host's instance name
+    assert "probe: exit_initialization_mode" in _messages(report, 0)
+    assert {e["instance"] for e in report["logs"]} == {"probe"}
+
+
+def test_simulate_fmu_end_to_end(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"simulate": True})
+    assert report["y"] == 5.0
+    assert report["steps"] == 4
+    assert "probe: exit_initialization_mode" in _messages(report, 0)
+
+
+@pytest.mark.parametrize(
+    ("debug_on", "categories", "ok_forwarded"),
+    [
+        (True, [], True),
+        (True, ["logAll"], True),
+        (True, ["logStatusError"], False),
+        (False, [], False),
+    ],
+)
+def test_set_debug_logging_filters_ok_messages_only(
+    gateway_fmu: Path, tmp_path: Path, debug_on: bool, categories: list[str], ok_forwarded: bool
+) -> None:
+    report = _run_scenario(
+        tmp_path,
+        gateway_fmu,
+        {
+            "mode": MODE_ERROR_IN_INIT,
+            "logging_on": not debug_on,
+            "debug_on": debug_on,
+            "debug_categories": categories,
+        },
+    )
+    assert report["calls"]["setDebugLogging"] == 0
+    assert ("probe: exit_initialization_mode" in _messages(report, 0)) is ok_forwarded
+    assert "probe: bad parameter mode" in _messages(report, 3)  # errors are never filtered
+
+
+def test_null_component_gives_error(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_NORMAL, "null_checks": True})
+    assert report["null_component"] == {"doStep": 3, "exitInit": 3, "setDebugLogging": 3}
+
+
+def test_logged_error_in_exit_init_gives_fmi2_error(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_ERROR_IN_INIT})
+    assert report["calls"]["exitInit"] == 3
+    assert "probe: bad parameter mode" in _messages(report, 3)
+    assert report.get("freed")
+
+
+def test_logged_error_in_do_step_returning_false_gives_fmi2_error(
+    gateway_fmu: Path, tmp_path: Path
+) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_ERROR_IN_STEP})
+    assert report["calls"]["exitInit"] == 0
+    assert report["calls"]["doStep"] == 3  # pythonfmu alone says fmi2Discard (2)
+    assert "probe: NaN input" in _messages(report, 3)
+
+
+def test_logged_warning_gives_fmi2_warning(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_WARNING_IN_INIT})
+    assert report["calls"]["exitInit"] == 1
+    assert report["calls"]["doStep"] == 0  # the worst status is reset for every call
+    assert report["y"] == 6.0
+    assert "probe: suspicious parameter" in _messages(report, 1)
+
+
+def test_errors_reach_host_with_debug_logging_off(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_ERROR_IN_INIT, "logging_on": False})
+    assert report["calls"]["exitInit"] == 3
+    assert "probe: bad parameter mode" in _messages(report, 3)
+    assert _messages(report, 0) == []  # OK messages need debug logging
+
+
+def test_null_host_logger_does_not_crash(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_ERROR_IN_INIT, "no_logger": True})
+    assert report["calls"]["exitInit"] == 3
+    assert report["logs"] == []
+
+
+def test_format_characters_reach_host_verbatim(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_FORMAT_CHARS})
+    assert report["calls"]["exitInit"] == 1
+    assert f"ok {FORMAT_TEXT}" in _messages(report, 0)
+    assert f"warn {FORMAT_TEXT}" in _messages(report, 1)
+
+
+@pytest.mark.parametrize("uri", ["single_slash", "localhost", "plain"])
+def test_resource_uri_variants(gateway_fmu: Path, tmp_path: Path, uri: str) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"uri": uri})
+    assert report["instantiated"], report
+    assert report["calls"]["doStep"] == 0
+    assert report["y"] == 6.0
+
+
+def test_unzip_dir_with_space_and_hash(gateway_fmu: Path, tmp_path: Path) -> None:
+    unzip = tmp_path / "dir with space#and hash"
+    report = _run_scenario(tmp_path, gateway_fmu, {"unzip": str(unzip), "uri": "as_uri"})
+    assert "%20" in report["location"] and "%23" in report["location"]
+    assert report["instantiated"], report
+    assert report["calls"]["doStep"] == 0
+    assert report["y"] == 6.0
+
+
+@pytest.mark.parametrize("uri", ["missing", "null"])
+def test_bad_resource_location_fails_cleanly(gateway_fmu: Path, tmp_path: Path, uri: str) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"uri": uri})
+    assert not report["instantiated"]
+    assert any("gateway:" in m and "resource" in m.lower() for m in _messages(report, 3)), report
+
+
+def test_missing_pythonfmu_binary_is_reported(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"delete": [INNER_ARCNAME]})
+    assert report["version"] == "2.0"  # answered without loading pythonfmu
+    assert not report["instantiated"]
+    fatal = _messages(report, 4)
+    assert any("dlopen" in m and "libpythonfmu-export.so" in m for m in fatal), report
+
+
+def test_uncaught_exception_in_do_step_is_fatal(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_RAISE_IN_STEP, "logging_on": False})
+    assert report["calls"]["doStep"] == 4
+    fatal = _messages(report, 4)
+    assert any("probe boom in do_step" in m for m in fatal), report
+
+
+def test_uncaught_exception_in_exit_init_is_fatal(gateway_fmu: Path, tmp_path: Path) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_RAISE_IN_INIT, "logging_on": False})
+    assert report["calls"]["exitInit"] == 4
+    # pythonfmu loses the exception text here ("unknown error"); its fatal message still arrives
+    fatal = _messages(report, 4)
+    assert any("Fatal py exception" in m and "exitInitializationMode" in m for m in fatal), report
+
+
+if __name__ == "__main__":
+    print(json.dumps(_scenario(json.loads(sys.argv[1]))))
