@@ -1,0 +1,107 @@
+"""Build the project's FMUs with pythonfmu, then install the C gateway as their binary."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import fmus
+from fmus.common.slave import BUILD_FILE
+
+FMUS_DIR = Path(fmus.__file__).resolve().parent
+
+#: model → (script in fmus/<model>/, model class name = modelIdentifier)
+MODELS = {
+    "plant": ("dps_plant_fmu.py", "DpsPlant"),
+}
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built; the message carries the underlying tool's own words."""
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """What fixes an FMU's interface at build time: n agents and K profile points."""
+
+    n_agents: int = 2
+    profile_points: int = 101
+
+    def __post_init__(self) -> None:
+        if int(self.n_agents) != self.n_agents or not 1 <= self.n_agents <= 64:
+            raise BuildError(f"--agents = {self.n_agents}: the number of agents must be 1..64")
+        if int(self.profile_points) != self.profile_points or not 1 <= self.profile_points <= 2000:
+            raise BuildError(f"--profile-points = {self.profile_points}: K must be 1..2000")
+
+
+def _package_files() -> list[Path]:
+    return sorted(p for p in FMUS_DIR.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+
+
+def build_key(model: str, options: BuildOptions) -> str:
+    """A hash of every source file of the FMU package and of the build options."""
+    h = hashlib.sha256()
+    h.update(json.dumps([model, options.n_agents, options.profile_points]).encode())
+    for p in _package_files():
+        h.update(str(p.relative_to(FMUS_DIR)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool = False) -> Path:
+    """Build fmus/<model> into out_dir/<ModelClass>.fmu; skip when its build key is unchanged."""
+    try:
+        from pythonfmu.builder import FmuBuilder
+    except ImportError as exc:
+        raise BuildError(f"pythonfmu is not installed ({exc}); run `make venv` first") from exc
+    from orchestrator.gateway import install_gateway
+
+    if model not in MODELS:
+        raise BuildError(f"unknown model {model!r}; known models: {', '.join(MODELS)}")
+    script_name, class_name = MODELS[model]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu_path = out_dir / f"{class_name}.fmu"
+    key = build_key(model, options)
+    key_file = out_dir / f"{class_name}.buildkey"
+    if not force and fmu_path.is_file() and key_file.is_file() and key_file.read_text() == key:
+        return fmu_path
+
+    with tempfile.TemporaryDirectory(prefix=f"dps_build_{model}_") as tmp:
+        stage = Path(tmp)
+        pkg = stage / "fmus"
+        shutil.copytree(FMUS_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        script = stage / script_name
+        shutil.copy2(FMUS_DIR / model / script_name, script)
+        build_file = stage / BUILD_FILE
+        build_file.write_text(
+            json.dumps({"n": options.n_agents, "K": options.profile_points, "key": key})
+        )
+        docs = stage / "documentation"
+        docs.mkdir()
+        readme = FMUS_DIR / model / "README.md"
+        if readme.is_file():
+            shutil.copy2(readme, docs / "README.md")
+        dest = stage / "out"
+        try:
+            built = FmuBuilder.build_FMU(
+                script,
+                dest=dest,
+                project_files=[pkg, build_file],
+                documentation_folder=docs,
+                canGetAndSetFMUstate=True,
+                canSerializeFMUstate=True,
+                needsExecutionTool=True,
+                canHandleVariableCommunicationStepSize=True,
+            )
+        except Exception as exc:  # pythonfmu raises bare Exceptions and asserts
+            raise BuildError(f"pythonfmu failed to build the {model} FMU: {exc}") from exc
+        install_gateway(Path(built))
+        tmp_target = fmu_path.with_suffix(".fmu.tmp")
+        shutil.copy2(built, tmp_target)
+        tmp_target.replace(fmu_path)
+    key_file.write_text(key)
+    return fmu_path

@@ -1,0 +1,16 @@
+"""Build the FMUs once per test session, into a temporary folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchestrator.build import BuildOptions, build_fmu
+
+
+@pytest.fixture(scope="session")
+def plant_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The plant FMU with n = 2 agents and K = 21 profile points."""
+    out = tmp_path_factory.mktemp("fmus")
+    return build_fmu("plant", BuildOptions(n_agents=2, profile_points=21), out, force=True)

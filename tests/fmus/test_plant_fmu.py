@@ -1,0 +1,183 @@
+"""The built plant FMU: validation, simulation in fmpy, bad input, and FMU state."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy.validation import validate_fmu
+
+from fmus.plant.config import PlantConfig
+from fmus.plant.core import PlantCore
+from orchestrator.fmi import FmuError, FmuInstance
+
+
+def start(path, params=None, inputs=None, name="plant") -> FmuInstance:
+    """Instantiate, set parameters and inputs, and initialise at t = 0."""
+    fmu = FmuInstance(path, name)
+    fmu.call("fmi2SetupExperiment", lambda: fmu.slave.setupExperiment(startTime=0.0))
+    fmu.call("fmi2EnterInitializationMode", fmu.slave.enterInitializationMode)
+    fmu.set(params or {})
+    fmu.set(inputs or {})
+    fmu.call("fmi2ExitInitializationMode", fmu.slave.exitInitializationMode)
+    return fmu
+
+
+def step(fmu: FmuInstance, k: int, h: float) -> None:
+    fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(k * h, h))
+
+
+def test_validates_without_problems(plant_fmu):
+    assert validate_fmu(str(plant_fmu)) == []
+
+
+def test_interface_names_and_dependencies(plant_fmu):
+    with zipfile.ZipFile(plant_fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    names = [v.get("name") for v in variables]
+    causality = {v.get("name"): v.get("causality") for v in variables}
+    for i in (1, 2):
+        for n in ("theta", "theta_dot", "u"):
+            assert causality[f"{n}[{i}]"] == "input"
+        for n in ("y", "w_minus", "w_plus"):
+            assert causality[f"{n}[{i}]"] == "output"
+    assert causality["w_norm"] == "output"
+    assert [n for n in names if n.startswith("w_profile[")] == [
+        f"w_profile[{k}]" for k in range(1, 22)
+    ]
+    deps = {
+        names[int(u.get("index")) - 1]: [names[int(d) - 1] for d in u.get("dependencies").split()]
+        for u in root.find("ModelStructure").find("Outputs")
+    }
+    assert deps["y[2]"] == ["theta[2]"] and deps["w_plus[1]"] == ["theta[1]"]
+    assert deps["w_norm"] == [] and deps["w_profile[3]"] == []
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+
+
+def test_defaults_simulate_the_paper_plant_as_the_core_does(plant_fmu):
+    fmu = start(plant_fmu)
+    core = PlantCore(PlantConfig(n_profile=21))
+    core.set_positions(np.array([0.2, 0.8]))
+    names = ["w_norm", "y[1]", "y[2]", "w_minus[1]", "w_plus[2]", "w_profile[5]"]
+    h = 0.05
+    norms = []
+    for k in range(400):
+        got = fmu.get(names)
+        norms.append(got[0])
+        out = core.outputs()
+        want = [out.w_norm, out.y[0], out.y[1], out.w_minus[0], out.w_plus[1], out.w_profile[4]]
+        assert got == want  # the same numerics, bit for bit
+        step(fmu, k, h)
+        core.step(k * h, h, np.array([0.2, 0.8]), np.zeros(2), np.zeros(2))
+    # Without control the paper's field decays slowly (a1 π² > a2 + a3): Fig. 1.
+    assert np.all(np.diff(norms) < 0)
+    fmu.free()
+
+
+def test_y_at_initialisation_is_taken_at_the_set_positions(plant_fmu):
+    fmu = FmuInstance(plant_fmu, "plant")
+    fmu.slave.setupExperiment(startTime=0.0)
+    fmu.slave.enterInitializationMode()
+    y_default = fmu.get(["y[1]"])[0]
+    fmu.set({"theta[1]": 0.5})
+    y_moved = fmu.get(["y[1]"])[0]
+    core = PlantCore(PlantConfig())
+    core.set_positions(np.array([0.5, 0.8]))
+    assert y_moved == core.outputs().y[0] != y_default
+    fmu.free()
+
+
+BAD_PARAMETERS = [
+    ({"a1": 0.0}, "a1", "> 0"),
+    ({"a1": -0.1}, "a1", "> 0"),
+    ({"eps": 0.0}, "eps", "> 0"),
+    ({"eps": 0.6}, "eps", "2ε < l"),
+    ({"n_cells": 10}, "n_cells", "too small to resolve the box"),
+    ({"delay_profile": "sine", "tau_amp": 0.5, "tau_omega": 2.5}, "tau_omega", "τ'(t) ≤ η < 1"),
+    ({"delay_profile": "table", "tau_table": "0:1, 1:2.2"}, "tau_table", "τ'(t) ≤ η < 1"),
+    ({"tau": -1.0}, "tau", ">= 0"),
+    ({"a2": math.nan}, "a2", "not finite"),
+    ({"l": math.inf}, "l", "not finite"),
+    ({"delay_profile": "cosine"}, "delay_profile", "valid values are"),
+    ({"history": "table"}, "history_table", "is empty"),
+]
+
+
+@pytest.mark.parametrize(("params", "key", "phrase"), BAD_PARAMETERS)
+def test_bad_parameter_fails_initialisation_with_error(plant_fmu, params, key, phrase):
+    with pytest.raises(FmuError) as err:
+        start(plant_fmu, params)
+    assert err.value.status == 3, err.value  # fmi2Error, not fmi2Fatal
+    assert err.value.call == "fmi2ExitInitializationMode"
+    text = " ".join(err.value.messages)
+    assert f"{key}:" in text and phrase in text, text
+
+
+@pytest.mark.parametrize("name", ["u[1]", "theta[2]", "theta_dot[1]"])
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_input_fails_the_step_with_error(plant_fmu, name, value):
+    fmu = start(plant_fmu)
+    step(fmu, 0, 0.01)
+    fmu.set({name: value})
+    with pytest.raises(FmuError) as err:
+        step(fmu, 1, 0.01)
+    assert err.value.status == 3
+    assert name in " ".join(err.value.messages) and "not finite" in " ".join(err.value.messages)
+    fmu.free()
+
+
+def test_agent_outside_the_domain_is_accepted_with_one_warning(plant_fmu):
+    fmu = start(plant_fmu)
+    fmu.set({"theta[1]": -0.01, "u[1]": -1.0})
+    for k in range(3):
+        step(fmu, k, 0.01)
+    warnings = [r for r in fmu.log if r.status == 1]
+    assert len(warnings) == 1 and "theta[1]" in warnings[0].message
+    assert math.isfinite(fmu.get(["y[1]"])[0])
+    fmu.free()
+
+
+def test_state_get_set_is_bit_exact(plant_fmu):
+    params = {"delay_profile": "sine", "tau": 1.0, "tau_amp": 0.3}
+    inputs = {"u[1]": -2.0, "u[2]": -1.0, "theta_dot[1]": 0.05}
+    fmu = start(plant_fmu, params, inputs)
+    names = ["w_norm", "y[1]", "y[2]", "w_plus[1]", "w_profile[10]"]
+    for k in range(120):
+        step(fmu, k, 0.01)
+    state = fmu.slave.getFMUstate()
+    first = []
+    for k in range(120, 240):
+        step(fmu, k, 0.01)
+        first.append(fmu.get(names))
+    fmu.slave.setFMUstate(state)
+    second = []
+    for k in range(120, 240):
+        step(fmu, k, 0.01)
+        second.append(fmu.get(names))
+    assert first == second
+    # Serialized, into a fresh instance.
+    blob = fmu.slave.serializeFMUstate(state)
+    other = start(plant_fmu, name="plant2")
+    other.slave.setFMUstate(other.slave.deSerializeFMUstate(blob))
+    third = []
+    for k in range(120, 240):
+        step(other, k, 0.01)
+        third.append(other.get(names))
+    assert first == third
+    fmu.slave.freeFMUstate(state)
+    fmu.free()
+    other.free()
+
+
+def test_garbage_state_bytes_are_an_error_not_a_crash(plant_fmu):
+    fmu = start(plant_fmu)
+    state = fmu.slave.deSerializeFMUstate(b"not a state")
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
+    assert err.value.status == 3 and "unreadable" in " ".join(err.value.messages)
+    fmu.free()
