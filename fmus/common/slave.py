@@ -119,6 +119,11 @@ class GuardedSlave(Fmi2Slave):
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         """pythonfmu's description, with the outputs' direct dependencies and InitialUnknowns."""
         root = super().to_xml(model_options or {})
+        # xs:double spells infinity INF; pythonfmu writes Python's "inf".
+        for real in root.iter("Real"):
+            start = real.get("start")
+            if start in ("inf", "-inf"):
+                real.set("start", start.upper())
         index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
         structure = root.find("ModelStructure")
         for child in list(structure):
@@ -227,27 +232,68 @@ class GuardedSlave(Fmi2Slave):
         except FmuStateError as exc:
             return {"error": str(exc)}
 
-    # -- what each model provides -----------------------------------------------------------------
+    # -- FMU state: parameters, the registered arrays and the core's snapshot ---------------------
     params: dict[str, Any]
+    core: Any
+    #: Names of the numpy array attributes (inputs) that belong to the FMU state.
+    state_arrays: tuple[str, ...] = ()
 
+    def model_get_state(self) -> dict[str, Any]:
+        """The whole state as JSON-able scalars plus numpy arrays."""
+        snap = self.core.snapshot() if self.core is not None else {}
+        return {
+            "meta": {
+                "params": dict(self.params),
+                "start_time": self.start_time,
+                "initialized": self.initialized,
+                "has_core": self.core is not None,
+                **self.extra_state(),
+            },
+            "arrays": {
+                **{name: getattr(self, name).copy() for name in self.state_arrays},
+                **{f"core_{k}": v for k, v in snap.items()},
+            },
+        }
+
+    def model_set_state(self, state: dict[str, Any]) -> None:
+        """Return to a state made by model_get_state, rebuilding the core from its parameters."""
+        meta, arrays = state["meta"], state["arrays"]
+        self.params.update(meta["params"])
+        self.start_time = float(meta["start_time"])
+        self.initialized = bool(meta["initialized"])
+        for name in self.state_arrays:
+            getattr(self, name)[:] = arrays[name]
+        self.core = None
+        if meta["has_core"]:
+            self.core = self.make_core()
+            prefix = "core_"
+            self.core.restore(
+                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+            )
+        self.after_restore(meta)
+
+    def extra_state(self) -> dict[str, Any]:
+        """Model-specific JSON-able flags to keep in the state."""
+        return {}
+
+    def after_restore(self, meta: dict[str, Any]) -> None:
+        """Model-specific work after a state was restored."""
+
+    # -- what each model provides -----------------------------------------------------------------
     def on_parameter_change(self) -> None:
         """Called after any parameter is set (before initialisation)."""
 
     @abstractmethod
+    def make_core(self) -> Any:
+        """Validate the parameters and build a fresh numerics core."""
+
+    @abstractmethod
     def model_initialize(self) -> None:
-        """Validate the parameters and build the numerics core."""
+        """Build the core at fmi2ExitInitializationMode."""
 
     @abstractmethod
     def model_step(self, t: float, h: float) -> bool:
         """Advance the core from t to t + h once."""
-
-    @abstractmethod
-    def model_get_state(self) -> dict[str, Any]:
-        """The whole state as JSON-able scalars plus numpy arrays."""
-
-    @abstractmethod
-    def model_set_state(self, state: dict[str, Any]) -> None:
-        """Return to a state made by model_get_state."""
 
 
 def state_to_bytes(state: dict[str, Any]) -> bytes:

@@ -6,11 +6,13 @@ regular expression. `Fmi2Slave` is therefore the project's guarded base class un
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fmus.common.errors import ConfigError, require_one_of
+from fmus.common.paper import paper_positions
 from fmus.common.slave import GuardedSlave as Fmi2Slave
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore, PlantOutputs
@@ -24,11 +26,6 @@ from fmus.plant.history import (
 )
 
 _DEFAULT = PlantConfig()
-
-
-def default_positions(n: int) -> np.ndarray:
-    """The paper's θ = (0.2, 0.8) for two agents; evenly spread on [0.2, 0.8] otherwise."""
-    return np.array([0.5]) if n == 1 else np.linspace(0.2, 0.8, n)
 
 
 class DpsPlant(Fmi2Slave):
@@ -55,9 +52,10 @@ class DpsPlant(Fmi2Slave):
         self.core: PlantCore | None = None
         self._out: PlantOutputs | None = None
         self._positions_stale = True
-        self.theta = default_positions(self.n)
+        self.theta = np.array(paper_positions(self.n))
         self.theta_dot = np.zeros(self.n)
         self.u = np.zeros(self.n)
+        self.state_arrays = ("theta", "theta_dot", "u")
 
         p = self.parameter
         p("l", _DEFAULT.l, "domain length l [m], > 0")
@@ -163,9 +161,10 @@ class DpsPlant(Fmi2Slave):
             n_profile=self.k_points,
         )
 
-    def _resource_path(self, name: str) -> str:
-        from pathlib import Path
+    def make_core(self) -> PlantCore:
+        return PlantCore(self.config(), self.start_time)
 
+    def _resource_path(self, name: str) -> str:
         p = Path(name)
         return str(p if p.is_absolute() else Path(self.resources or ".") / p)
 
@@ -181,7 +180,7 @@ class DpsPlant(Fmi2Slave):
     def _o(self) -> PlantOutputs:
         if self._out is None:
             if self.core is None:
-                self.core = PlantCore(self.config(), self.start_time)
+                self.core = self.make_core()
                 self._positions_stale = True
             if self._positions_stale:
                 for msg in self.core.set_positions(self.theta):
@@ -204,38 +203,9 @@ class DpsPlant(Fmi2Slave):
         self._out = self.core.outputs()
         return True
 
-    def model_get_state(self) -> dict[str, Any]:
-        core = self.core.snapshot() if self.core is not None else {}
-        return {
-            "meta": {
-                "params": dict(self.params),
-                "start_time": self.start_time,
-                "initialized": self.initialized,
-                "positions_stale": self._positions_stale,
-                "has_core": self.core is not None,
-            },
-            "arrays": {
-                "theta": self.theta.copy(),
-                "theta_dot": self.theta_dot.copy(),
-                "u": self.u.copy(),
-                **{f"core_{k}": v for k, v in core.items()},
-            },
-        }
+    def extra_state(self) -> dict[str, Any]:
+        return {"positions_stale": self._positions_stale}
 
-    def model_set_state(self, state: dict[str, Any]) -> None:
-        meta, arrays = state["meta"], state["arrays"]
-        self.params.update(meta["params"])
-        self.start_time = float(meta["start_time"])
-        self.initialized = bool(meta["initialized"])
-        self.theta[:] = arrays["theta"]
-        self.theta_dot[:] = arrays["theta_dot"]
-        self.u[:] = arrays["u"]
-        self.core = None
-        if meta["has_core"]:
-            self.core = PlantCore(self.config(), self.start_time)
-            prefix = "core_"
-            self.core.restore(
-                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
-            )
+    def after_restore(self, meta: dict[str, Any]) -> None:
         self._positions_stale = bool(meta["positions_stale"])
         self._out = None

@@ -9,25 +9,11 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
+from fmu_helpers import start, step
 
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore
 from orchestrator.fmi import FmuError, FmuInstance
-
-
-def start(path, params=None, inputs=None, name="plant") -> FmuInstance:
-    """Instantiate, set parameters and inputs, and initialise at t = 0."""
-    fmu = FmuInstance(path, name)
-    fmu.call("fmi2SetupExperiment", lambda: fmu.slave.setupExperiment(startTime=0.0))
-    fmu.call("fmi2EnterInitializationMode", fmu.slave.enterInitializationMode)
-    fmu.set(params or {})
-    fmu.set(inputs or {})
-    fmu.call("fmi2ExitInitializationMode", fmu.slave.exitInitializationMode)
-    return fmu
-
-
-def step(fmu: FmuInstance, k: int, h: float) -> None:
-    fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(k * h, h))
 
 
 def test_validates_without_problems(plant_fmu):
