@@ -17,6 +17,7 @@ FMUS_DIR = Path(fmus.__file__).resolve().parent
 #: model → (script in fmus/<model>/, model class name = modelIdentifier)
 MODELS = {
     "plant": ("dps_plant_fmu.py", "DpsPlant"),
+    "agents": ("dps_agents_fmu.py", "DpsAgents"),
 }
 
 
