@@ -11,21 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from fmus.common.errors import ConfigError, require_one_of
 from fmus.common.paper import paper_positions
 from fmus.common.slave import GuardedSlave as Fmi2Slave
-from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore, PlantOutputs
-from fmus.plant.delay import DELAY_KINDS, ConstantDelay, SineDelay, TableDelay, parse_table
-from fmus.plant.history import (
-    HISTORY_KINDS,
-    ModeHistory,
-    PaperHistory,
-    ZeroHistory,
-    load_history_table,
-)
-
-_DEFAULT = PlantConfig()
+from fmus.plant.params import PLANT_PARAMETERS, plant_config
 
 
 class DpsPlant(Fmi2Slave):
@@ -57,38 +46,8 @@ class DpsPlant(Fmi2Slave):
         self.u = np.zeros(self.n)
         self.state_arrays = ("theta", "theta_dot", "u")
 
-        p = self.parameter
-        p("l", _DEFAULT.l, "domain length l [m], > 0")
-        p("a1", _DEFAULT.a1, "diffusion coefficient a1 [m2/s], > 0")
-        p("a2", _DEFAULT.a2, "reaction coefficient a2 [1/s]")
-        p("a3", _DEFAULT.a3, "delayed reaction coefficient a3 [1/s]")
-        p("eps", _DEFAULT.eps, "box half-width eps [m], 0 < 2 eps < l")
-        p(
-            "delay_profile",
-            "constant",
-            "tau(t): 'constant' (tau), 'sine' (tau + tau_amp sin(tau_omega t + tau_phase)), 'table' (tau_table)",
-        )
-        p("tau", 2.0, "delay tau [s] (the mean tau0 for 'sine'), >= 0")
-        p("tau_amp", 0.0, "sine delay amplitude [s], |tau_amp| <= tau")
-        p("tau_omega", 1.0, "sine delay angular frequency [rad/s], |tau_amp tau_omega| < 1")
-        p("tau_phase", 0.0, "sine delay phase [rad]")
-        p("tau_table", "0:2", "table delay 't:tau, t:tau, ...' [s:s], tau >= 0, slopes < 1")
-        p("history", "paper", "phi(t,x) on [-tau_max, 0]: 'paper', 'zero', 'mode', 'table'")
-        p("history_amp", 1.0, "mode history amplitude A")
-        p("history_lambda", 0.0, "mode history rate lambda [1/s]: A e^(lambda t) sin(k pi x/l)")
-        p("history_k", 1, "mode history mode number k >= 1")
-        p(
-            "history_table",
-            "",
-            "CSV file 't, x1, x2, ...' for the 'table' history (relative to resources)",
-        )
-        p("n_cells", _DEFAULT.n_cells, "number of uniform cells, >= l/eps")
-        p("dt_max", _DEFAULT.dt_max, "largest internal time step [s], > 0")
-        p(
-            "sensor",
-            _DEFAULT.sensor,
-            "y_i: 'exact' box integral or 'two_point' eps (w(th-eps)+w(th+eps))",
-        )
+        for spec in PLANT_PARAMETERS:
+            self.parameter(spec.name, spec.default, spec.description)
 
         self.array_input("theta", self.theta, "position theta_i [m]", self._mark_positions)
         self.array_input(
@@ -125,48 +84,9 @@ class DpsPlant(Fmi2Slave):
             )
 
     # -- parameters → validated config ------------------------------------------------------
-    def config(self) -> PlantConfig:
-        """Build the core's validated configuration from the FMU parameters."""
-        q = self.params
-        kind = require_one_of("delay_profile", q["delay_profile"], DELAY_KINDS)
-        if kind == "constant":
-            delay = ConstantDelay(q["tau"])
-        elif kind == "sine":
-            delay = SineDelay(q["tau"], q["tau_amp"], q["tau_omega"], q["tau_phase"])
-        else:
-            delay = TableDelay(*parse_table("tau_table", q["tau_table"]))
-        hist = require_one_of("history", q["history"], HISTORY_KINDS)
-        if hist == "paper":
-            history = PaperHistory()
-        elif hist == "zero":
-            history = ZeroHistory()
-        elif hist == "mode":
-            history = ModeHistory(q["history_amp"], q["history_lambda"], q["history_k"])
-        else:
-            if not q["history_table"]:
-                raise ConfigError("history_table", "is empty but history = 'table'")
-            history = load_history_table(self._resource_path(q["history_table"]))
-        return PlantConfig(
-            n_agents=self.n,
-            l=q["l"],
-            a1=q["a1"],
-            a2=q["a2"],
-            a3=q["a3"],
-            eps=q["eps"],
-            delay=delay,
-            history=history,
-            n_cells=q["n_cells"],
-            dt_max=q["dt_max"],
-            sensor=q["sensor"],
-            n_profile=self.k_points,
-        )
-
     def make_core(self) -> PlantCore:
-        return PlantCore(self.config(), self.start_time)
-
-    def _resource_path(self, name: str) -> str:
-        p = Path(name)
-        return str(p if p.is_absolute() else Path(self.resources or ".") / p)
+        config = plant_config(self.params, self.n, self.k_points, Path(self.resources or "."))
+        return PlantCore(config, self.start_time)
 
     def on_parameter_change(self) -> None:
         self.core = None
