@@ -20,6 +20,9 @@ MODELS = {
     "agents": ("dps_agents_fmu.py", "DpsAgents"),
 }
 
+#: Models whose inputs accept first derivatives (fmi2SetRealInputDerivatives).
+INTERPOLATING = ("plant", "agents")
+
 
 class BuildError(RuntimeError):
     """An FMU could not be built; the message carries the underlying tool's own words."""
@@ -97,6 +100,7 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
                 canSerializeFMUstate=True,
                 needsExecutionTool=True,
                 canHandleVariableCommunicationStepSize=True,
+                canInterpolateInputs=model in INTERPOLATING,
             )
         except Exception as exc:  # pythonfmu raises bare Exceptions and asserts
             raise BuildError(f"pythonfmu failed to build the {model} FMU: {exc}") from exc

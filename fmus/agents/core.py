@@ -1,13 +1,15 @@
 """The agents' state and stepper: m θ'' = f by RK4 substeps, walls at [ε, l − ε].
 
-Within a communication step the inputs (y, w±) are held, so the field part of f is constant
-and m θ'' = F − k θ − d θ' is integrated by classical RK4 with ⌈h / dt_max⌉ substeps (error
+Within a communication step the inputs (y, w±) are held, or ramped with the first derivatives
+a master gives (fmi2SetRealInputDerivatives); the field part F(s) of f follows them, and
+m θ'' = F(s) − k θ − d θ' is integrated by classical RK4 with ⌈h / dt_max⌉ substeps (error
 O(dt⁴)). A vehicle that would cross a wall stops on it with no velocity into it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,9 +30,16 @@ class AgentsOutputs:
 
 
 def advance(
-    cfg: AgentsConfig, theta: np.ndarray, theta_dot: np.ndarray, field: np.ndarray, h: float
+    cfg: AgentsConfig,
+    theta: np.ndarray,
+    theta_dot: np.ndarray,
+    field: np.ndarray | Callable[[float], np.ndarray],
+    h: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(θ, θ', wall_hit) after h seconds of m θ'' = f(field, θ, θ') with walls and limits."""
+    """(θ, θ', wall_hit) after h seconds of m θ'' = f(F(s), θ, θ') with walls and limits.
+
+    `field` is the field force F, held, or a function of the time s ∈ [0, h] into the step.
+    """
     hit = np.zeros(theta.shape, dtype=bool)
     if cfg.law not in MOBILE_LAWS:
         return theta.copy(), np.zeros_like(theta_dot), hit
@@ -39,15 +48,17 @@ def advance(
     n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9))
     dt = h / n_sub
     x, v = theta.copy(), theta_dot.copy()
+    force_at = field if callable(field) else (lambda s: field)
 
-    def rhs(x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return v, total_force(cfg, field, x, v) / m
+    def rhs(s: float, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return v, total_force(cfg, force_at(s), x, v) / m
 
-    for _ in range(n_sub):
-        k1x, k1v = rhs(x, v)
-        k2x, k2v = rhs(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
-        k3x, k3v = rhs(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
-        k4x, k4v = rhs(x + dt * k3x, v + dt * k3v)
+    for j in range(n_sub):
+        s0 = j * dt
+        k1x, k1v = rhs(s0, x, v)
+        k2x, k2v = rhs(s0 + 0.5 * dt, x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
+        k3x, k3v = rhs(s0 + 0.5 * dt, x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
+        k4x, k4v = rhs(s0 + dt, x + dt * k3x, v + dt * k3v)
         x = x + dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
         v = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         v = np.clip(v, -cfg.v_max, cfg.v_max)
@@ -82,12 +93,33 @@ class AgentsCore:
             f=total_force(self.cfg, field, self.theta, self.theta_dot),
         )
 
-    def step(self, h: float, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray) -> list[str]:
-        """Advance h seconds with the inputs held; returns the warnings to log once."""
+    def step(
+        self,
+        h: float,
+        y: np.ndarray,
+        w_minus: np.ndarray,
+        w_plus: np.ndarray,
+        rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> list[str]:
+        """Advance h seconds with the inputs held, or ramped at `rates` = (ẏ, ẇ−, ẇ+).
+
+        The neighbour sets are those of the step's start. Returns the warnings to log once.
+        """
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
-        field = field_force(self.cfg, self.theta, y, w_minus, w_plus)
+        theta0 = self.theta
+        field: np.ndarray | Callable[[float], np.ndarray]
+        if rates is None or not any(np.any(r) for r in rates):
+            field = field_force(self.cfg, theta0, y, w_minus, w_plus)
+        else:
+            dy, dwm, dwp = self._inputs(*rates)
+
+            def field(s: float) -> np.ndarray:
+                return field_force(
+                    self.cfg, theta0, y + dy * s, w_minus + dwm * s, w_plus + dwp * s
+                )
+
         theta, theta_dot, hit = advance(self.cfg, self.theta, self.theta_dot, field, h)
         self.theta, self.theta_dot = theta, theta_dot
         warnings = []

@@ -39,17 +39,30 @@ class DpsAgents(Fmi2Slave):
         self.y = np.zeros(n)
         self.w_minus = np.zeros(n)
         self.w_plus = np.zeros(n)
-        self.state_arrays = ("y", "w_minus", "w_plus")
+        self.y_rate = np.zeros(n)
+        self.w_minus_rate = np.zeros(n)
+        self.w_plus_rate = np.zeros(n)
+        self.state_arrays = ("y", "w_minus", "w_plus", "y_rate", "w_minus_rate", "w_plus_rate")
 
         for spec in agents_parameters(n):
             self.parameter(spec.name, spec.default, spec.description)
 
-        self.array_input("y", self.y, "sensor reading y_i (from the plant)", self._invalidate)
         self.array_input(
-            "w_minus", self.w_minus, "w(t, theta_i - eps) (from the plant)", self._invalidate
+            "y", self.y, "sensor reading y_i (from the plant)", self._invalidate, self.y_rate
         )
         self.array_input(
-            "w_plus", self.w_plus, "w(t, theta_i + eps) (from the plant)", self._invalidate
+            "w_minus",
+            self.w_minus,
+            "w(t, theta_i - eps) (from the plant)",
+            self._invalidate,
+            self.w_minus_rate,
+        )
+        self.array_input(
+            "w_plus",
+            self.w_plus,
+            "w(t, theta_i + eps) (from the plant)",
+            self._invalidate,
+            self.w_plus_rate,
         )
         all_y = [f"y[{j + 1}]" for j in range(n)]
         for i in range(n):
@@ -102,7 +115,8 @@ class DpsAgents(Fmi2Slave):
         self._o()
 
     def model_step(self, t: float, h: float) -> bool:
-        for msg in self.core.step(h, self.y, self.w_minus, self.w_plus):
+        rates = (self.y_rate, self.w_minus_rate, self.w_plus_rate)
+        for msg in self.core.step(h, self.y, self.w_minus, self.w_plus, rates):
             self.warn(f"{self.instance_name}: {msg}")
         self._out = None
         return True

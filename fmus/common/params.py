@@ -15,17 +15,21 @@ class ParamSpec:
     """One FMU parameter: its name, its default (whose type is the parameter's) and meaning."""
 
     name: str
-    default: float | int | str
+    default: float | int | str | bool
     description: str
 
     @property
     def kind(self) -> type:
-        """float, int or str."""
+        """float, int, str or bool."""
         return type(self.default)
 
     def check_type(self, value: Any, where: str) -> float | int | str:
         """value converted to the parameter's type, or ConfigError naming `where`."""
         kind = self.kind
+        if kind is bool:
+            if isinstance(value, bool):
+                return value
+            raise ConfigError(where, f"= {value!r} has the wrong type: it must be true or false")
         if kind is float and isinstance(value, int | float) and not isinstance(value, bool):
             return float(value)
         if kind is int and isinstance(value, int) and not isinstance(value, bool):
@@ -46,7 +50,8 @@ def merged(specs: tuple[ParamSpec, ...], values: Mapping[str, Any], where: str) 
     table = {s.name: s for s in specs}
     out = defaults(specs)
     for name, value in values.items():
+        key = f"{where}.{name}" if where else name
         if name not in table:
-            raise ConfigError(f"{where}.{name}", "is not a known parameter")
-        out[name] = table[name].check_type(value, f"{where}.{name}")
+            raise ConfigError(key, "is not a known parameter")
+        out[name] = table[name].check_type(value, key)
     return out

@@ -27,6 +27,9 @@ from fmus.common.errors import ConfigError, InputError
 #: Written into every FMU's resources by the build: the sizes fixed at build time.
 BUILD_FILE = "dps_build.json"
 
+#: The internal variable at value reference 0 that switches fmi2SetReal to input derivatives.
+INPUT_MODE = "dps_input_mode"
+
 
 class FmuStateError(ValueError):
     """A serialized FMU state cannot be read back."""
@@ -47,6 +50,21 @@ class GuardedSlave(Fmi2Slave):
         self.error: str | None = None
         self.initialized = False
         self._dependencies: dict[str, list[str]] = {}
+        self._rate_arrays: list[np.ndarray] = []
+        # Value reference 0, by registering it first: the C gateway sets it to 1 around
+        # fmi2SetReal to carry fmi2SetRealInputDerivatives (first time derivatives of inputs).
+        self.input_mode = 0
+        self.register_variable(
+            Integer(
+                INPUT_MODE,
+                causality=Fmi2Causality.local,
+                variability=Fmi2Variability.discrete,
+                initial=Fmi2Initial.exact,
+                description="internal: 1 while the gateway sets input derivatives",
+                getter=lambda: self.input_mode,
+                setter=self._set_input_mode,
+            )
+        )
 
     # -- build-time information ---------------------------------------------------------------
     def build_info(self) -> dict[str, int]:
@@ -79,9 +97,20 @@ class GuardedSlave(Fmi2Slave):
         self.on_parameter_change()
 
     def array_input(
-        self, name: str, values: np.ndarray, description: str, on_set: Callable[[], None]
+        self,
+        name: str,
+        values: np.ndarray,
+        description: str,
+        on_set: Callable[[], None],
+        rates: np.ndarray | None = None,
     ) -> None:
-        """Register values[i] as the continuous Real input `name[i+1]`."""
+        """Register values[i] as the continuous Real input `name[i+1]`.
+
+        With `rates`, fmi2SetRealInputDerivatives sets rates[i] = d/dt name[i+1] for the next
+        step (reset to 0 after it); without, it is refused.
+        """
+        if rates is not None:
+            self._rate_arrays.append(rates)
         for i in range(values.size):
             self.register_variable(
                 Real(
@@ -90,13 +119,30 @@ class GuardedSlave(Fmi2Slave):
                     variability=Fmi2Variability.continuous,
                     description=f"{description} (agent {i + 1})",
                     getter=lambda i=i: values[i],
-                    setter=lambda v, i=i: self._set_input(values, i, v, on_set),
+                    setter=lambda v, i=i: self._set_input(name, values, rates, i, v, on_set),
                 )
             )
 
-    @staticmethod
-    def _set_input(values: np.ndarray, i: int, v: float, on_set: Callable[[], None]) -> None:
-        values[i] = v
+    def _set_input_mode(self, value: int) -> None:
+        self.input_mode = int(value)
+
+    def _set_input(
+        self,
+        name: str,
+        values: np.ndarray,
+        rates: np.ndarray | None,
+        i: int,
+        v: float,
+        on_set: Callable[[], None],
+    ) -> None:
+        if self.input_mode == 1:
+            if rates is None:
+                raise InputError(
+                    f"{name}[{i + 1}]", "cannot be interpolated: no input derivative is accepted"
+                )
+            rates[i] = v
+        else:
+            values[i] = v
         on_set()
 
     def output(
@@ -186,6 +232,8 @@ class GuardedSlave(Fmi2Slave):
             self.fail(f"{self.instance_name}: fmi2DoStep before fmi2ExitInitializationMode")
             return False
         ok = self._guard("fmi2DoStep", lambda: self.model_step(current_time, step_size), False)
+        for rates in self._rate_arrays:  # FMI: input derivatives hold for one step
+            rates[:] = 0.0
         return bool(ok)
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:

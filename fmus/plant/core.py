@@ -116,12 +116,20 @@ class PlantCore:
         return self._outside_warnings(theta)
 
     def step(
-        self, t: float, h: float, theta: np.ndarray, theta_dot: np.ndarray, u: np.ndarray
+        self,
+        t: float,
+        h: float,
+        theta: np.ndarray,
+        theta_dot: np.ndarray,
+        u: np.ndarray,
+        u_rate: np.ndarray | None = None,
     ) -> list[str]:
-        """Advance from t to t + h with boxes at θ + θ'·(s − t) and u held; returns warnings."""
+        """Advance from t to t + h with boxes at θ + θ'·(s − t) and u + u̇·(s − t) (u̇ = 0:
+        held); returns the warnings to log once."""
         theta = self._check("theta", theta)
         theta_dot = self._check("theta_dot", theta_dot)
         u = self._check("u", u)
+        u_rate = np.zeros_like(u) if u_rate is None else self._check("u_rate", u_rate)
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         if not math.isfinite(t) or abs(t - self.t) > 1e-9 * max(1.0, abs(t)):
@@ -136,7 +144,7 @@ class PlantCore:
         for j in range(m):
             s0 = t + j * dt
             s1 = t + h if j == m - 1 else t + (j + 1) * dt
-            self._buffer.push(s1, self._tr_bdf2(lu, s0, s1, t, theta, theta_dot, u))
+            self._buffer.push(s1, self._tr_bdf2(lu, s0, s1, t, theta, theta_dot, u, u_rate))
         end = theta + theta_dot * h
         warnings += self._outside_warnings(end)
         self.theta_box = end
@@ -151,13 +159,14 @@ class PlantCore:
         theta: np.ndarray,
         theta_dot: np.ndarray,
         u: np.ndarray,
+        u_rate: np.ndarray,
     ) -> np.ndarray:
         dt = s1 - s0
         sg = s0 + _GAMMA * dt
         w0 = self._buffer.latest
         mw0 = mass_matvec(w0, self.dx)
         aw0 = self._a @ w0
-        drive = [self._drive(s, t, theta, theta_dot, u) for s in (s0, sg, s1)]
+        drive = [self._drive(s, t, theta, theta_dot, u + u_rate * (s - t)) for s in (s0, sg, s1)]
         needs_future = any(s - self.cfg.delay(s) > s0 for s in (sg, s1))
         w_end = self._extrapolate(s1) if needs_future else None
         for _ in range(2 if needs_future else 1):

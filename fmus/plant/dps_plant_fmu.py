@@ -44,7 +44,8 @@ class DpsPlant(Fmi2Slave):
         self.theta = np.array(paper_positions(self.n))
         self.theta_dot = np.zeros(self.n)
         self.u = np.zeros(self.n)
-        self.state_arrays = ("theta", "theta_dot", "u")
+        self.u_rate = np.zeros(self.n)
+        self.state_arrays = ("theta", "theta_dot", "u", "u_rate")
 
         for spec in PLANT_PARAMETERS:
             self.parameter(spec.name, spec.default, spec.description)
@@ -53,7 +54,7 @@ class DpsPlant(Fmi2Slave):
         self.array_input(
             "theta_dot", self.theta_dot, "velocity theta_i' [m/s] over the step", lambda: None
         )
-        self.array_input("u", self.u, "actuator signal u_i", lambda: None)
+        self.array_input("u", self.u, "actuator signal u_i", lambda: None, self.u_rate)
         for i in range(self.n):
             th = [f"theta[{i + 1}]"]
             self.output(
@@ -116,7 +117,7 @@ class DpsPlant(Fmi2Slave):
         self._o()
 
     def model_step(self, t: float, h: float) -> bool:
-        warnings = self.core.step(t, h, self.theta, self.theta_dot, self.u)
+        warnings = self.core.step(t, h, self.theta, self.theta_dot, self.u, self.u_rate)
         for msg in warnings:
             self.warn(f"{self.instance_name}: {msg}")
         self._positions_stale = False

@@ -209,3 +209,21 @@ def test_nan_input_is_refused():
         core.step(0.01, np.array([0.0, math.nan]), np.zeros(2), np.zeros(2))
     assert err.value.key == "y[2]" and "not finite" in str(err.value)
     assert core.theta.tolist() == [0.2, 0.8]
+
+
+def test_ramped_inputs_match_fine_held_steps():
+    """step(h, …, rates) with y(s) = y + ẏ s equals the limit of short held steps."""
+    cfg = AgentsConfig()
+    y, wm, wp = np.array([0.04, 0.01]), np.array([0.6, 0.02]), np.array([0.5, 0.01])
+    dy, dwm, dwp = np.array([-0.01, 0.002]), np.array([-0.1, 0.0]), np.array([0.05, 0.01])
+    ramp = AgentsCore(cfg)
+    ramp.step(0.5, y, wm, wp, (dy, dwm, dwp))
+    fine = AgentsCore(cfg)
+    n = 2000
+    for j in range(n):
+        s = (j + 0.5) * 0.5 / n
+        fine.step(0.5 / n, y + dy * s, wm + dwm * s, wp + dwp * s)
+    held = AgentsCore(cfg)
+    held.step(0.5, y, wm, wp)
+    assert np.max(np.abs(ramp.theta - fine.theta)) < 1e-9
+    assert np.max(np.abs(ramp.theta - held.theta)) > 1e-5

@@ -116,3 +116,18 @@ def test_large_steps_are_stable_on_rough_data():
         norms.append(core.outputs().w_norm)
         assert core.field.min() > -1e-3 * core.field.max()
     assert np.all(np.diff(norms) < 0)
+
+
+def test_actuation_ramp_inside_a_step():
+    """u + u̇·s inside one step equals many short steps with u updated, not a held u."""
+    cfg = PlantConfig(dt_max=0.001)
+    th, u0, du = np.array([0.2, 0.8]), np.array([-2.0, 1.0]), np.array([4.0, -3.0])
+    one = PlantCore(cfg)
+    one.step(0.0, 0.1, th, np.zeros(2), u0, du)
+    many = PlantCore(cfg)
+    for k in range(100):
+        many.step(k * 0.001, 0.001, th, np.zeros(2), u0 + du * k * 0.001, du)
+    held = PlantCore(cfg)
+    held.step(0.0, 0.1, th, np.zeros(2), u0)
+    assert np.max(np.abs(one.field - many.field)) < 1e-12
+    assert np.max(np.abs(one.field - held.field)) > 1e-5

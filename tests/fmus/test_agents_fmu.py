@@ -154,3 +154,50 @@ def test_state_get_set_is_bit_exact(agents_fmu):
     fmu.slave.freeFMUstate(state)
     fmu.free()
     other.free()
+
+
+def test_input_derivatives_ramp_the_inputs_over_one_step(agents_fmu):
+    """fmi2SetRealInputDerivatives: the FMU ramps y, w± for the next step, as the core does."""
+    rates = {
+        "y[1]": -0.002,
+        "y[2]": 0.0001,
+        "w_minus[1]": -0.03,
+        "w_plus[1]": 0.01,
+        "w_minus[2]": 0.0,
+        "w_plus[2]": 0.002,
+    }
+    fmu = start(agents_fmu, inputs=INPUTS)
+    assert fmu.md.coSimulation.canInterpolateInputs
+    core = AgentsCore(AgentsConfig())
+    ins = [np.array([INPUTS[f"{n}[1]"], INPUTS[f"{n}[2]"]]) for n in ("y", "w_minus", "w_plus")]
+    rts = tuple(np.array([rates[f"{n}[1]"], rates[f"{n}[2]"]]) for n in ("y", "w_minus", "w_plus"))
+    for k in range(20):
+        names = list(rates)
+        fmu.call(
+            "fmi2SetRealInputDerivatives",
+            lambda names=names: fmu.slave.setRealInputDerivatives(
+                [fmu.vr[n] for n in names], [1] * len(names), [rates[n] for n in names]
+            ),
+        )
+        step(fmu, k, 0.05)
+        core.step(0.05, *ins, rts)
+        out = core.outputs(*ins)
+        assert fmu.get(OUTPUTS) == [*out.theta, *out.theta_dot, *out.u, *out.f]
+    # The ramp matters: holding the inputs gives another trajectory.
+    held = AgentsCore(AgentsConfig())
+    for _ in range(20):
+        held.step(0.05, *ins)
+    assert np.max(np.abs(held.theta - core.theta)) > 1e-6
+    fmu.free()
+
+
+@pytest.mark.parametrize(("order", "phrase"), [(2, "only first derivatives")])
+def test_higher_derivatives_are_refused(agents_fmu, order, phrase):
+    fmu = start(agents_fmu)
+    with pytest.raises(FmuError) as err:
+        fmu.call(
+            "fmi2SetRealInputDerivatives",
+            lambda: fmu.slave.setRealInputDerivatives([fmu.vr["y[1]"]], [order], [1.0]),
+        )
+    assert err.value.status == 3 and phrase in " ".join(err.value.messages)
+    fmu.free()

@@ -167,3 +167,34 @@ def test_garbage_state_bytes_are_an_error_not_a_crash(plant_fmu):
         fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
     assert err.value.status == 3 and "unreadable" in " ".join(err.value.messages)
     fmu.free()
+
+
+def test_u_derivative_ramps_the_actuation_and_other_inputs_refuse_it(plant_fmu):
+    fmu = start(plant_fmu, inputs={"u[1]": -1.0, "u[2]": -0.5})
+    core = PlantCore(PlantConfig(n_profile=21))
+    core.set_positions(np.array([0.2, 0.8]))
+    for k in range(10):
+        fmu.call(
+            "fmi2SetRealInputDerivatives",
+            lambda: fmu.slave.setRealInputDerivatives(
+                [fmu.vr["u[1]"], fmu.vr["u[2]"]], [1, 1], [0.3, -0.2]
+            ),
+        )
+        step(fmu, k, 0.05)
+        core.step(
+            k * 0.05,
+            0.05,
+            np.array([0.2, 0.8]),
+            np.zeros(2),
+            np.array([-1.0, -0.5]),
+            np.array([0.3, -0.2]),
+        )
+        assert fmu.get(["w_norm", "y[1]"]) == [core.outputs().w_norm, core.outputs().y[0]]
+    with pytest.raises(FmuError) as err:
+        fmu.call(
+            "fmi2SetRealInputDerivatives",
+            lambda: fmu.slave.setRealInputDerivatives([fmu.vr["theta[1]"]], [1], [0.1]),
+        )
+    assert err.value.status == 3
+    assert "theta[1]: cannot be interpolated" in " ".join(err.value.messages)
+    fmu.free()

@@ -852,7 +852,32 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     if (gw == NULL) {
         return fmi2Error;
     }
-    return gateway_end(gw, s_inner.fmi2SetRealInputDerivatives(gw->inner, vr, nvr, order, value));
+    /*
+     * pythonfmu has no input derivatives. The project's Python glue registers an Integer
+     * variable "dps_input_mode" as its first variable (value reference 0): while it is 1,
+     * fmi2SetReal on an input sets that input's first time derivative instead of its value.
+     * Only first derivatives exist there; the Python side refuses inputs it cannot ramp.
+     */
+    for (size_t i = 0; i < nvr; ++i) {
+        if (order == NULL || order[i] != 1) {
+            gateway_log(gw, fmi2Error,
+                        "fmi2SetRealInputDerivatives: only first derivatives (order 1) are "
+                        "supported, got order %d for value reference %u",
+                        order == NULL ? -1 : (int)order[i], vr == NULL ? 0u : (unsigned)vr[i]);
+            return gateway_end(gw, fmi2Error);
+        }
+    }
+    const fmi2ValueReference mode_vr = 0;
+    fmi2Integer on = 1;
+    fmi2Integer off = 0;
+    fmi2Status status = s_inner.fmi2SetInteger(gw->inner, &mode_vr, 1, &on);
+    if (status <= fmi2Warning && gw->worst <= fmi2Warning) {
+        fmi2Status set = s_inner.fmi2SetReal(gw->inner, vr, nvr, value);
+        status = set > status ? set : status;
+    }
+    fmi2Status reset = s_inner.fmi2SetInteger(gw->inner, &mode_vr, 1, &off);
+    status = reset > status ? reset : status;
+    return gateway_end(gw, status);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
