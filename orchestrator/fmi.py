@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import tempfile
-from ctypes import byref
+from collections.abc import Callable
+from ctypes import byref, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,19 +21,24 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+from orchestrator.errors import CoSimError
+
+_KEYS = itertools.count(1)
+_LIVE: dict[int, FmuInstance] = {}
 
 
-class FmuError(RuntimeError):
+def _dispatch(env, instance, status, category, message) -> None:
+    """The one logger given to fmpy's proxy: hands each message to the instance it came from."""
+    target = _LIVE.get(int(env or 0))
+    if target is not None:
+        target._on_log(instance, status, category, message)
+
+
+_DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
+
+
+class FmuError(CoSimError):
     """An FMI call failed; carries the status and the FMU's own log messages for that call."""
-
-    def __init__(self, instance: str, call: str, status: int, messages: list[str]) -> None:
-        detail = "; ".join(messages) if messages else "the FMU logged no message"
-        super().__init__(f"{instance}: {call} returned fmi2{STATUS_NAMES[status]}: {detail}")
-        self.instance = instance
-        self.call = call
-        self.status = status
-        self.messages = messages
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,8 @@ class FmuInstance:
     logging_on: bool = True
     unzip_dir: Path | None = None
     log: list[LogRecord] = field(default_factory=list)
+    #: Called with each message as the FMU logs it (e.g. to show it to the user).
+    sink: Callable[[LogRecord], None] | None = None
 
     def __post_init__(self) -> None:
         self.path = Path(self.path)
@@ -66,9 +75,14 @@ class FmuInstance:
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.variables = {v.name: v for v in self.md.modelVariables}
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.logger = _DISPATCH
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        # fmpy's logger proxy keeps one Python logger for the whole process, so every instance
+        # registers the same dispatcher and is told apart by its componentEnvironment.
+        self._key = next(_KEYS)
+        _LIVE[self._key] = self
+        self._callbacks.componentEnvironment = c_void_p(self._key)
         addLoggerProxy(byref(self._callbacks))
         self.slave = FMU2Slave(
             guid=self.md.guid,
@@ -82,15 +96,16 @@ class FmuInstance:
             lambda: self.slave.instantiate(callbacks=self._callbacks, loggingOn=self.logging_on),
         )
 
-    def _on_log(self, env, instance, status, category, message) -> None:
-        self.log.append(
-            LogRecord(
-                instance=(instance or b"").decode("utf-8", "replace"),
-                status=int(status),
-                category=(category or b"").decode("utf-8", "replace"),
-                message=(message or b"").decode("utf-8", "replace"),
-            )
+    def _on_log(self, instance, status, category, message) -> None:
+        record = LogRecord(
+            instance=(instance or b"").decode("utf-8", "replace"),
+            status=int(status),
+            category=(category or b"").decode("utf-8", "replace"),
+            message=(message or b"").decode("utf-8", "replace"),
         )
+        self.log.append(record)
+        if self.sink is not None:
+            self.sink(record)
 
     def messages_since_mark(self) -> list[str]:
         """Messages logged since the last FMI call began."""
@@ -117,6 +132,14 @@ class FmuInstance:
 
     def set(self, values: dict[str, float | int | str]) -> None:
         """Set variables by name, grouped by type."""
+        unknown = [k for k in values if k not in self.variables]
+        if unknown:
+            raise FmuError(
+                self.instance_name,
+                "set",
+                3,
+                [f"{self.instance_name} has no variable {unknown[0]!r}"],
+            )
         reals = {k: v for k, v in values.items() if self.variables[k].type == "Real"}
         ints = {k: v for k, v in values.items() if self.variables[k].type == "Integer"}
         strs = {k: v for k, v in values.items() if self.variables[k].type == "String"}
@@ -151,5 +174,6 @@ class FmuInstance:
         try:
             self.slave.freeInstance()
         finally:
+            _LIVE.pop(self._key, None)
             if self._own_dir:
                 shutil.rmtree(self.unzip_dir, ignore_errors=True)
