@@ -1,0 +1,143 @@
+"""Observers of an execution: the recorder (results in memory, CSV written atomically) and the
+progress bar."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from fmpy.util import write_csv
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from orchestrator.errors import CoSimError
+from orchestrator.master import Execution, indexed
+
+
+def recorded_variables(n: int, k_points: int) -> dict[str, tuple[str, ...]]:
+    """The variables recorded from each slave: every output of both FMUs."""
+    return {
+        "plant": (
+            *indexed("y", n),
+            *indexed("w_minus", n),
+            *indexed("w_plus", n),
+            "w_norm",
+            *indexed("w_profile", k_points),
+        ),
+        "agents": (
+            *indexed("theta", n),
+            *indexed("theta_dot", n),
+            *indexed("u", n),
+            *indexed("f", n),
+        ),
+    }
+
+
+class Recorder:
+    """Records the chosen variables at t0 and after every `every`-th step."""
+
+    def __init__(self, variables: dict[str, tuple[str, ...]], every: int = 1) -> None:
+        self.variables = variables
+        self.every = every
+        self.times: list[float] = []
+        self.rows: list[np.ndarray] = []
+
+    @property
+    def columns(self) -> list[str]:
+        """Recorded names, in column order."""
+        return [name for names in self.variables.values() for name in names]
+
+    def _sample(self, execution: Execution, k: int) -> None:
+        self.times.append(execution.time(k))
+        self.rows.append(
+            np.concatenate(
+                [execution.slaves[slave].get(names) for slave, names in self.variables.items()]
+            )
+        )
+
+    def started(self, execution: Execution) -> None:
+        self._sample(execution, 0)
+
+    def stepped(self, execution: Execution, k: int) -> None:
+        if k % self.every == 0:
+            self._sample(execution, k)
+
+    def finished(self, execution: Execution, error: CoSimError | None) -> None:
+        pass
+
+    def result(self) -> np.ndarray:
+        """The records as a structured array: `time`, then one field per recorded variable."""
+        dtype = [("time", np.float64)] + [(c, np.float64) for c in self.columns]
+        out = np.zeros(len(self.times), dtype=dtype)
+        if self.times:
+            out["time"] = self.times
+            data = np.vstack(self.rows)
+            for j, c in enumerate(self.columns):
+                out[c] = data[:, j]
+        return out
+
+
+def write_results_csv(path: Path, result: np.ndarray) -> None:
+    """Write as fmpy's write_csv does, atomically (temporary name, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write_csv(tmp, result)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write text to a temporary name and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class ProgressBar:
+    """A progress bar that appears only once a run has taken longer than `delay` seconds."""
+
+    def __init__(self, label: str, delay: float = 1.0, enabled: bool = True) -> None:
+        self.label = label
+        self.delay = delay
+        self.enabled = enabled
+        self._t0 = 0.0
+        self._progress: Progress | None = None
+        self._task = None
+        self.shown = False
+
+    def started(self, execution: Execution) -> None:
+        self._t0 = time.perf_counter()
+
+    def stepped(self, execution: Execution, k: int) -> None:
+        if not self.enabled:
+            return
+        if self._progress is None and time.perf_counter() - self._t0 > self.delay:
+            self._progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("t = {task.fields[t]:.2f} s"),
+                TimeRemainingColumn(),
+                transient=True,
+            )
+            self._progress.start()
+            self._task = self._progress.add_task(self.label, total=execution.n_steps, t=0.0)
+            self.shown = True
+        if self._progress is not None and (k % 20 == 0 or k == execution.n_steps):
+            self._progress.update(self._task, completed=k, t=execution.time(k))
+
+    def finished(self, execution: Execution, error: CoSimError | None) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None

@@ -1,0 +1,251 @@
+"""Run the cases of a scenario through the FMI master or the direct engine, and write results."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.errors import CoSimError
+from orchestrator.fmi import LogRecord
+from orchestrator.master import Algorithm, Execution, GaussSeidel, Jacobi, Manipulator
+from orchestrator.observers import ProgressBar, Recorder, recorded_variables, write_results_csv
+from orchestrator.scenario import Case, Scenario
+from orchestrator.slaves import DirectAgents, DirectPlant, FmuSlave, Slave
+
+ENGINES = ("fmi", "direct")
+
+
+@dataclass
+class CaseRun:
+    """What one case produced: its records (complete or up to a failure) and how it ended."""
+
+    case: Case
+    engine: str
+    result: np.ndarray
+    wall_seconds: float
+    error: str | None = None
+    #: Seconds spent inside the slaves' calls (FMI calls, or the cores for the direct engine).
+    #: Seconds inside the slaves' calls: FMI calls, or the cores' for the direct engine.
+    slave_call_seconds: float = 0.0
+    log: list[LogRecord] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when every step ran."""
+        return self.error is None
+
+
+def _check_sizes(case: Case, slaves: dict[str, Slave], k_fmu: int) -> None:
+    """n agrees between the FMUs and the scenario, and so does K; raise CoSimError otherwise."""
+    n, k = case.master.n_agents, case.master.profile_points
+    for name, slave in slaves.items():
+        if slave.n_agents != n:
+            raise CoSimError(
+                "master",
+                "check",
+                3,
+                [
+                    f"the {name} FMU has n = {slave.n_agents} agents but the scenario's "
+                    f"n_agents = {n}; rebuild with `dps-cosim build --agents {n}`"
+                ],
+            )
+    if k_fmu != k:
+        raise CoSimError(
+            "master",
+            "check",
+            3,
+            [
+                f"the plant FMU has K = {k_fmu} profile points but the scenario's "
+                f"profile_points = {k}; rebuild with `dps-cosim build --profile-points {k}`"
+            ],
+        )
+
+
+def _check_eps(slaves: dict[str, Slave]) -> None:
+    """The plant's and the agents' eps agree (read back from the FMUs after setting them)."""
+    eps_p = float(slaves["plant"].get(("eps",))[0])
+    eps_a = float(slaves["agents"].get(("eps",))[0])
+    if eps_p != eps_a:
+        raise CoSimError(
+            "master",
+            "check",
+            3,
+            [
+                f"the plant's eps = {eps_p:g} and the agents' eps = {eps_a:g} differ: the sensor "
+                "box and the guidance law must use the same half-width"
+            ],
+        )
+
+
+def make_algorithm(scheme: str, interpolate: bool) -> Algorithm:
+    """The master algorithm by name, with or without input derivatives."""
+    if scheme == "gauss-seidel":
+        return GaussSeidel(interpolate)
+    if scheme == "jacobi":
+        return Jacobi(interpolate)
+    raise ValueError(f"unknown scheme {scheme!r}")
+
+
+def make_slaves(
+    case: Case,
+    engine: str,
+    fmus: dict[str, Path] | None,
+    sink: Callable[[LogRecord], None] | None,
+    base_dir: Path | None,
+) -> dict[str, Slave]:
+    """The two slaves of a case for the chosen engine."""
+    n, k = case.master.n_agents, case.master.profile_points
+    if engine == "fmi":
+        if fmus is None:
+            raise ValueError("the fmi engine needs the FMU paths")
+        slaves: dict[str, Slave] = {}
+        try:
+            slaves["plant"] = FmuSlave(fmus["plant"], "plant", sink)
+            slaves["agents"] = FmuSlave(fmus["agents"], "agents", sink)
+        except BaseException:
+            for s in slaves.values():
+                s.finish()
+            raise
+        try:
+            _check_sizes(case, slaves, len(slaves["plant"].fmu.names("w_profile")))
+        except CoSimError:
+            for s in slaves.values():
+                s.finish()
+            raise
+        return slaves
+    if engine == "direct":
+        return {
+            "plant": DirectPlant(n, k, sink=sink, base_dir=base_dir),
+            "agents": DirectAgents(n, sink=sink),
+        }
+    raise ValueError(f"unknown engine {engine!r}; engines are {ENGINES}")
+
+
+def run_case(
+    case: Case,
+    engine: str = "fmi",
+    fmus: dict[str, Path] | None = None,
+    *,
+    sink: Callable[[LogRecord], None] | None = None,
+    manipulators: list[Manipulator] | None = None,
+    progress: bool = False,
+    base_dir: Path | None = None,
+    direct_substeps: int | None = None,
+    scheme: str | None = None,
+) -> CaseRun:
+    """Run one case; a failure ends it early with what was recorded kept in the result."""
+    m = case.master
+    log: list[LogRecord] = []
+
+    def collect(record: LogRecord) -> None:
+        log.append(record)
+        if sink is not None:
+            sink(record)
+
+    substeps = 1 if engine == "fmi" else (direct_substeps or m.direct_substeps)
+    recorder = Recorder(recorded_variables(m.n_agents, m.profile_points), every=substeps)
+    t0 = time.perf_counter()
+    try:
+        slaves = make_slaves(case, engine, fmus, collect, base_dir)
+    except CoSimError as exc:
+        return CaseRun(case, engine, recorder.result(), time.perf_counter() - t0, str(exc), log=log)
+    error: CoSimError | None = None
+    execution = None
+    try:
+        for slave in slaves.values():
+            slave.setup(m.start_time)
+        slaves["plant"].set_parameters(case.plant)
+        slaves["agents"].set_parameters(case.agents)
+        _check_eps(slaves)
+        observers = [recorder, ProgressBar(f"{case.name} ({engine})", enabled=progress)]
+        execution = Execution(
+            slaves=slaves,
+            start_time=m.start_time,
+            step_size=m.step / substeps,
+            n_steps=m.n_steps * substeps,
+            algorithm=make_algorithm(scheme or m.scheme, m.interpolate),
+            observers=observers,
+            manipulators=list(manipulators or []),
+        )
+        error = execution.run()
+    except CoSimError as exc:
+        error = exc
+    finally:
+        for slave in slaves.values():
+            try:
+                slave.finish()
+            except CoSimError as exc:
+                error = error or exc
+    calls = sum(s.call_seconds for s in slaves.values())
+    return CaseRun(
+        case,
+        engine,
+        recorder.result(),
+        time.perf_counter() - t0,
+        None if error is None else str(error),
+        slave_call_seconds=calls,
+        log=log,
+    )
+
+
+def write_case(run: CaseRun, out_dir: Path) -> Path:
+    """DIR/<case>/results.csv, atomically; partial when the case failed."""
+    path = out_dir / run.case.name / "results.csv"
+    write_results_csv(path, run.result)
+    return path
+
+
+def value_at(result: np.ndarray, column: str, t: float) -> float:
+    """The recorded value nearest to time t, or NaN when t is outside the recorded range."""
+    times = result["time"]
+    if times.size == 0 or t < times[0] - 1e-9 or t > times[-1] + 1e-9:
+        return math.nan
+    return float(result[column][int(np.argmin(np.abs(times - t)))])
+
+
+def fmus_for(case: Case, fmu_dir: Path) -> dict[str, Path]:
+    """Both FMUs built for the case's n and K (skipped when already built from these sources)."""
+    from orchestrator.build import MODELS, BuildOptions, build_fmu
+
+    options = BuildOptions(n_agents=case.master.n_agents, profile_points=case.master.profile_points)
+    out = (
+        fmu_dir
+        if options == BuildOptions()
+        else fmu_dir / f"n{options.n_agents}_K{options.profile_points}"
+    )
+    return {model: build_fmu(model, options, out) for model in MODELS}
+
+
+def run_scenario(
+    scenario: Scenario,
+    case_names: list[str] | None,
+    engine: str,
+    out_dir: Path,
+    *,
+    fmu_dir: Path = Path("build/fmus"),
+    sink: Callable[[LogRecord], None] | None = None,
+    progress: bool = True,
+    on_case: Callable[[CaseRun], None] | None = None,
+) -> list[CaseRun]:
+    """Run the chosen cases (all by default) in order; each writes DIR/<case>/results.csv.
+
+    A failing case is recorded with its error and the others still run.
+    """
+    names = case_names or list(scenario.cases)
+    cases = [scenario.case(n) for n in names]
+    runs = []
+    for case in cases:
+        fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
+        run = run_case(
+            case, engine, fmus, sink=sink, progress=progress, base_dir=scenario.path.parent
+        )
+        write_case(run, out_dir)
+        runs.append(run)
+        if on_case is not None:
+            on_case(run)
+    return runs
