@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 FMUDIR := build/fmus
 
-.PHONY: venv fmus demo test lint format bench clean
+.PHONY: venv fmus demo figures test lint format bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,7 +19,11 @@ fmus: venv
 	$(BIN)/dps-cosim build --out $(FMUDIR)
 
 demo: fmus
-	$(BIN)/dps-cosim plant-demo --out $(FMUDIR)
+	$(BIN)/dps-cosim run scenarios/paper.toml --out results/paper --fmus $(FMUDIR)
+
+# Re-run the paper's case and refresh the README's table and figures (docs/figures/).
+figures: demo
+	$(BIN)/dps-cosim readme results/paper
 
 lint: venv
 	$(BIN)/ruff check .
@@ -34,6 +38,7 @@ test: fmus lint
 
 bench: fmus
 	$(BIN)/python benchmarks/plant_step_cost.py
+	$(BIN)/python benchmarks/cosim_vs_direct.py
 
 clean:
-	rm -rf build .pytest_cache
+	rm -rf build results .pytest_cache

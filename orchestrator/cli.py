@@ -1,19 +1,26 @@
-"""The `dps-cosim` command line."""
+"""The `dps-cosim` command line: build the FMUs, run scenarios, show the results."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from orchestrator.build import MODELS, BuildError, BuildOptions, build_fmu
+from orchestrator.fmi import LogRecord
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
-console = Console()
+# Wide enough for the summary table also when the output is a log file, not a terminal.
+console = Console(width=max(Console().width, 120))
+err_console = Console(stderr=True, width=max(Console().width, 120))
 
-DEFAULT_OUT = Path("build/fmus")
+DEFAULT_FMUS = Path("build/fmus")
+STATUS_STYLE = {1: "yellow", 2: "yellow", 3: "red", 4: "bold red"}
+STATUS_WORD = {0: "info", 1: "warning", 2: "discard", 3: "error", 4: "fatal"}
 
 
 def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
@@ -21,46 +28,170 @@ def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str
         options = BuildOptions(n_agents=agents, profile_points=profile_points)
         return {m: build_fmu(m, options, out, force=force) for m in MODELS}
     except BuildError as exc:
-        console.print(f"[red]build failed:[/red] {exc}")
+        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
         raise typer.Exit(2) from exc
+
+
+def _sink(verbose: bool):
+    def show(record: LogRecord) -> None:
+        if record.status >= 1 or verbose:
+            style = STATUS_STYLE.get(record.status, "dim")
+            word = STATUS_WORD.get(record.status, str(record.status))
+            err_console.print(
+                f"[{style}]{record.instance} {word}:[/{style}] {escape(record.message)}",
+                highlight=False,
+            )
+
+    return show
+
+
+def summary_table(summary: dict) -> Table:
+    """A terminal-width table of the summary: ‖w(t)‖ at the report times, ratios, wall time."""
+    table = Table(title=f"scenario {summary['scenario']} ({summary['engine']} engine)")
+    table.add_column("case")
+    table.add_column("status")
+    for t in ("0", "5", "10", "15", "20"):
+        table.add_column(f"‖w({t})‖", justify="right")
+    table.add_column("∫‖w‖²/fixed", justify="right")
+    table.add_column("∫|u|²/fixed", justify="right")
+    table.add_column("wall s", justify="right")
+
+    def f(x, spec=".4f"):
+        return "–" if x is None else format(x, spec)
+
+    for name, c in summary["cases"].items():
+        r = c["ratios_to_fixed"]
+        status = "ok" if c["status"] == "ok" else "[red]failed[/red]"
+        table.add_row(
+            name,
+            status,
+            *(f(c["w_norm_at"].get(t)) for t in ("0", "5", "10", "15", "20")),
+            f(r.get("int_w2"), ".3f"),
+            f(r.get("int_u2"), ".3f"),
+            f"{c['wall_seconds']:.1f}",
+        )
+    return table
 
 
 @app.command()
 def build(
     agents: int = typer.Option(2, "--agents", help="number of agents n"),
     profile_points: int = typer.Option(101, "--profile-points", help="profile points K"),
-    out: Path = typer.Option(DEFAULT_OUT, "--out", help="output folder"),
+    out: Path = typer.Option(DEFAULT_FMUS, "--out", help="output folder"),
     force: bool = typer.Option(False, "--force", help="rebuild even if nothing changed"),
 ) -> None:
-    """Build the FMUs (skipped when the sources and options are unchanged)."""
+    """Build both FMUs (skipped when the sources and options are unchanged)."""
     for model, path in _build(agents, profile_points, out, force).items():
         console.print(f"{model}: {path}")
 
 
-@app.command("plant-demo")
-def plant_demo(
-    stop_time: float = typer.Option(20.0, "--stop-time", help="end time [s]"),
-    step: float = typer.Option(0.01, "--step", help="communication step h [s]"),
-    out: Path = typer.Option(DEFAULT_OUT, "--out", help="FMU folder"),
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    case: list[str] = typer.Option(None, "--case", help="case to run (repeat; default: all)"),
+    out: Path = typer.Option(None, "--out", help="results folder (default results/<scenario>)"),
+    engine: str = typer.Option("fmi", "--engine", help="fmi (the FMUs through fmpy) or direct"),
+    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
+    verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
-    """Simulate the plant FMU with the paper's history and u = 0; print ‖w(t)‖."""
-    from orchestrator.fmi import FmuError
-    from orchestrator.plant_demo import run_plant_alone
+    """Run a scenario's cases; write results.csv per case, summary.json/.md and figures."""
+    from orchestrator.runner import ENGINES, run_scenario
+    from orchestrator.scenario import ScenarioError, load_scenario
+    from orchestrator.summary import summary_dict, write_summary
 
-    path = _build(2, 101, out, False)["plant"]
+    if engine not in ENGINES:
+        err_console.print(f"[red]--engine {engine!r}:[/red] choose one of {', '.join(ENGINES)}")
+        raise typer.Exit(2)
     try:
-        rows = run_plant_alone(path, stop_time=stop_time, step=step)
-    except FmuError as exc:
-        console.print(f"[red]simulation failed:[/red] {exc}")
-        raise typer.Exit(1) from exc
-    table = Table(title="Plant FMU, paper history, u = 0 (no control)")
-    table.add_column("t [s]", justify="right")
-    table.add_column("‖w(t)‖", justify="right")
-    for t, norm in rows:
-        table.add_row(f"{t:g}", f"{norm:.6f}")
-    console.print(table)
+        sc = load_scenario(scenario)
+        for name in case or []:
+            sc.case(name)
+    except ScenarioError as exc:
+        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    out_dir = out or Path("results") / sc.name
+
+    def report(r) -> None:
+        if r.ok:
+            console.print(f"[green]✓[/green] {r.case.name}: {r.wall_seconds:.1f} s")
+        else:
+            console.print(
+                f"[red]✗ {r.case.name} failed:[/red] {escape(str(r.error))}", highlight=False
+            )
+
+    try:
+        runs = run_scenario(
+            sc, case or None, engine, out_dir, fmu_dir=fmus, sink=_sink(verbose), on_case=report
+        )
+    except BuildError as exc:
+        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    summary = summary_dict(sc.name, engine, runs)
+    write_summary(out_dir, summary)
+    if figures:
+        from orchestrator.figures import draw_figures
+
+        first = runs[0].case
+        drawn = draw_figures(
+            out_dir, out_dir / "figures", l=first.plant["l"], eps=first.plant["eps"]
+        )
+        console.print(f"figures: {len(drawn)} written to {out_dir / 'figures'}")
+    console.print(summary_table(summary))
+    console.print(escape(summary["claims"]["verdict"]), highlight=False)
+    console.print(f"results: {out_dir} (full table in summary.md)")
+    if any(not r.ok for r in runs):
+        raise typer.Exit(1)
+
+
+@app.command()
+def readme(
+    run_dir: Path = typer.Argument(Path("results/paper"), help="a finished run folder"),
+    readme_path: Path = typer.Option(Path("README.md"), "--readme", help="README to update"),
+    images: Path = typer.Option(Path("docs/figures"), "--images", help="where PNG copies go"),
+) -> None:
+    """Copy a run's PNG figures next to the README and rewrite its results section."""
+    import json
+
+    from orchestrator.observers import write_text_atomic
+    from orchestrator.summary import summary_markdown
+
+    summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+    images.mkdir(parents=True, exist_ok=True)
+    pngs = sorted((run_dir / "figures").glob("*.png"))
+    for p in pngs:
+        shutil.copy2(p, images / p.name)
+    gif = run_dir / "figures" / "agents.gif"
+    if gif.is_file():
+        shutil.copy2(gif, images / gif.name)
+    rel = (
+        images.relative_to(readme_path.parent)
+        if images.is_relative_to(readme_path.parent)
+        else images
+    )
+    block = ["<!-- results:start (written by `dps-cosim readme`; do not edit) -->", ""]
+    block.append(f"Scenario `{summary['scenario']}`, engine `{summary['engine']}`:\n")
+    block.append(summary_markdown(summary))
+    for p in pngs:
+        block.append(f"![{p.stem}]({rel / p.name})\n")
+    if gif.is_file():
+        block.append(f"![agents moving over the field]({rel / gif.name})\n")
+    block.append("<!-- results:end -->")
+    text = readme_path.read_text(encoding="utf-8")
+    start = text.find("<!-- results:start")
+    end = text.find("<!-- results:end -->")
+    if start < 0 or end < 0:
+        err_console.print(f"[red]{readme_path} has no results markers[/red]")
+        raise typer.Exit(2)
+    new = text[:start] + "\n".join(block) + text[end + len("<!-- results:end -->") :]
+    write_text_atomic(readme_path, new)
+    console.print(f"updated {readme_path} and {len(pngs)} figures in {images}")
 
 
 def main() -> None:
     """Entry point of the console script."""
     app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,400 @@
+"""Draw the paper's Figs. 1–5 and an agents' GIF from a run directory of `results.csv` files.
+
+A run directory holds one folder per case, ``RUN/<case>/results.csv``, written by
+`fmpy.util.write_csv` with the columns ``time, y[i], w_minus[i], w_plus[i], w_norm,
+w_profile[k], theta[i], theta_dot[i], u[i], f[i]``. Missing or unreadable cases are skipped;
+`draw_figures` returns the figures it actually wrote.
+
+Only `matplotlib.figure.Figure` objects with an Agg canvas are used, never pyplot, so the
+functions are safe to call repeatedly and from non-GUI processes.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from fmpy.util import read_csv
+from matplotlib.animation import PillowWriter
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
+from matplotlib.transforms import blended_transform_factory
+
+log = logging.getLogger(__name__)
+
+CASES = ("uncontrolled", "fixed", "mobile", "mobile_as_printed", "corollary1", "mobile_tau_varying")
+DPI = 120
+PROFILE_TIMES = (0.0, 5.0, 10.0, 15.0)
+MAX_SURFACE_TIMES = 150
+MAX_SURFACE_POINTS = 81
+GIF_FRAMES = 90
+GIF_FPS = 15
+
+CASE_LABELS = {
+    "uncontrolled": "uncontrolled",
+    "fixed": "fixed agents",
+    "mobile": "mobile agents (Theorem 1)",
+    "mobile_as_printed": "mobile agents, guidance as printed",
+    "corollary1": "mobile agents, Corollary 1",
+    "mobile_tau_varying": "mobile agents, time-varying τ",
+}
+# (colour, line style, line width) per case in the norm plot.
+NORM_STYLES = {
+    "fixed": ("tab:blue", "-", 1.8),
+    "mobile": ("tab:red", "-", 1.8),
+    "mobile_as_printed": ("tab:orange", "-.", 1.6),
+    "uncontrolled": ("0.35", "--", 1.0),
+    "corollary1": ("tab:green", ":", 1.2),
+    "mobile_tau_varying": ("tab:purple", "--", 1.0),
+}
+TRAJECTORY_STYLES = {"mobile": "-", "mobile_as_printed": "-.", "corollary1": ":"}
+AGENT_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive")
+TIME_COLOURS = ("black", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
+
+_INDEXED = re.compile(r"^(?P<base>[A-Za-z_]\w*)\[(?P<index>\d+)\]$")
+
+
+def load_case(run_dir: Path, case: str) -> np.ndarray | None:
+    """Return the structured results array of one case, or None when it is missing or unreadable."""
+    path = Path(run_dir) / case / "results.csv"
+    if not path.is_file():
+        return None
+    try:
+        results = read_csv(path)
+    except (OSError, ValueError, IndexError, UnicodeDecodeError) as exc:
+        log.warning("skipping case %s: cannot read %s: %s", case, path, exc)
+        return None
+    if results.dtype.names is None or "time" not in results.dtype.names or len(results) == 0:
+        log.warning("skipping case %s: %s has no time column or no rows", case, path)
+        return None
+    return results
+
+
+def indexed_columns(results: np.ndarray, base: str) -> np.ndarray | None:
+    """Stack the 1-based columns ``base[1]``, ``base[2]``, … into a (rows, count) array, or None."""
+    found: dict[int, str] = {}
+    for name in results.dtype.names or ():
+        match = _INDEXED.match(name)
+        if match and match["base"] == base:
+            found[int(match["index"])] = name
+    if not found:
+        return None
+    names = [found[k] for k in sorted(found)]
+    return np.column_stack([np.asarray(results[n], dtype=float) for n in names])
+
+
+def nearest_rows(results: np.ndarray, times: Sequence[float]) -> list[int]:
+    """Return the distinct row indices whose time is nearest to each requested time, in order."""
+    t = np.asarray(results["time"], dtype=float)
+    rows: list[int] = []
+    for target in times:
+        row = int(np.argmin(np.abs(t - target)))
+        if row not in rows:
+            rows.append(row)
+    return rows
+
+
+def profile_grid(results: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Return x (K+2 points incl. the Dirichlet ends) and w (rows, K+2) with zero boundaries."""
+    inner = indexed_columns(results, "w_profile")
+    if inner is None:
+        return None
+    k = inner.shape[1]
+    x = np.arange(k + 2) * l / (k + 1)
+    zeros = np.zeros((inner.shape[0], 1))
+    return x, np.hstack([zeros, inner, zeros])
+
+
+def _subsample(count: int, limit: int) -> np.ndarray:
+    """Return at most `limit` evenly spaced indices of range(count), always keeping both ends."""
+    if count <= limit:
+        return np.arange(count)
+    return np.unique(np.linspace(0, count - 1, limit).round().astype(int))
+
+
+def _new_figure(width: float, height: float) -> Figure:
+    """Create a pyplot-free figure attached to an Agg canvas."""
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    """Write the figure as PNG and return its path."""
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def surface_azimuth(results: np.ndarray, l: float) -> float:
+    """Return a view azimuth that puts the side of Ω where |w| is larger at the back."""
+    grid = profile_grid(results, l)
+    if grid is None:
+        return 35.0
+    x, w = grid
+    weight = np.nansum(np.abs(w), axis=0)
+    total = float(weight.sum())
+    centroid = float((x * weight).sum() / total) if total > 0 else 0.5 * l
+    return -35.0 if centroid > 0.55 * l else 35.0
+
+
+def draw_surface(
+    results: np.ndarray, path: Path, title: str, l: float, azim: float | None = None
+) -> Path | None:
+    """Draw w(t, x) as a 3-D surface (t and x on the ground axes); None without a profile."""
+    grid = profile_grid(results, l)
+    if grid is None or len(results) < 2:
+        return None
+    x, w = grid
+    t = np.asarray(results["time"], dtype=float)
+    rows = _subsample(len(t), MAX_SURFACE_TIMES)
+    cols = _subsample(len(x), MAX_SURFACE_POINTS)
+    tt, xx = np.meshgrid(t[rows], x[cols], indexing="ij")
+    ww = w[np.ix_(rows, cols)]
+
+    fig = _new_figure(7.0, 5.2)
+    ax = fig.add_subplot(projection="3d")
+    ax.plot_surface(
+        tt,
+        xx,
+        ww,
+        cmap="viridis",
+        linewidth=0,
+        antialiased=False,
+        rcount=len(rows),
+        ccount=len(cols),
+    )
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("x [m]")
+    ax.zaxis.set_rotate_label(False)
+    ax.set_zlabel("w(t, x)", rotation=90)
+    ax.set_xlim(t[0], t[-1])
+    ax.set_ylim(0.0, l)
+    ax.view_init(elev=28, azim=surface_azimuth(results, l) if azim is None else azim)
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.zaxis.set_major_locator(MaxNLocator(5))
+    ax.set_box_aspect(None, zoom=0.9)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
+def draw_norms(cases: dict[str, np.ndarray], path: Path) -> Path | None:
+    """Draw ‖w(t)‖ against t for every case that has a w_norm column; None if there is none."""
+    fig = _new_figure(7.5, 4.8)
+    ax = fig.add_subplot()
+    drawn = 0
+    for case, (colour, style, width) in NORM_STYLES.items():
+        results = cases.get(case)
+        if results is None or "w_norm" not in (results.dtype.names or ()):
+            continue
+        ax.plot(
+            results["time"],
+            results["w_norm"],
+            color=colour,
+            linestyle=style,
+            linewidth=width,
+            label=CASE_LABELS[case],
+        )
+        drawn += 1
+    if drawn == 0:
+        return None
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("‖w(t, ·)‖ (L² norm)")
+    ax.set_title("L² norm of the state: fixed versus mobile agents")
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlim(left=0.0)
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside lower center", ncol=min(drawn, 3), fontsize=8.5, frameon=False)
+    return _save(fig, path)
+
+
+def _mark_boxes(ax: Axes, theta_row: np.ndarray, eps: float, colour: str, level: int) -> None:
+    """Shade each agent box [θ−ε, θ+ε] lightly and mark it in a band at the axis bottom."""
+    band = blended_transform_factory(ax.transData, ax.transAxes)
+    for theta in theta_row:
+        ax.axvspan(theta - eps, theta + eps, color=colour, alpha=0.08, linewidth=0)
+        ax.add_patch(
+            Rectangle(
+                (theta - eps, 0.01 + 0.035 * level),
+                2 * eps,
+                0.03,
+                transform=band,
+                facecolor=colour,
+                edgecolor="none",
+                alpha=0.8,
+            )
+        )
+
+
+def draw_profiles(cases: dict[str, np.ndarray], path: Path, l: float, eps: float) -> Path | None:
+    """Draw w(t, x) against x at t = 0, 5, 10, 15 for `fixed` and `mobile`, boxes marked."""
+    panels = []
+    for case in ("fixed", "mobile"):
+        results = cases.get(case)
+        grid = None if results is None else profile_grid(results, l)
+        if grid is not None:
+            panels.append((case, results, grid))
+    if not panels:
+        return None
+    fig = _new_figure(6.0 * len(panels), 4.6)
+    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
+    for ax, (case, results, (x, w)) in zip(axes, panels, strict=True):
+        theta = indexed_columns(results, "theta")
+        t = np.asarray(results["time"], dtype=float)
+        for level, row in enumerate(nearest_rows(results, PROFILE_TIMES)):
+            colour = TIME_COLOURS[level % len(TIME_COLOURS)]
+            ax.plot(x, w[row], color=colour, linewidth=1.6, label=f"t = {t[row]:g} s")
+            if theta is not None:
+                _mark_boxes(ax, theta[row], eps, colour, level)
+        ax.set_xlim(0.0, l)
+        ax.set_xlabel("x [m]")
+        ax.set_title(CASE_LABELS[case])
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("w(t, x)")
+    # The time colours are shared by the panels: one legend row below them, clear of the data.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), frameon=False)
+    lo, hi = axes[0].get_ylim()
+    axes[0].set_ylim(lo - 0.12 * (hi - lo), hi)  # room for the box markers at the bottom
+    fig.suptitle("Profiles w(t, ·); shaded: agent boxes [θᵢ − ε, θᵢ + ε] at each time")
+    return _save(fig, path)
+
+
+def draw_trajectories(cases: dict[str, np.ndarray], path: Path, l: float) -> Path | None:
+    """Draw θᵢ(t) of every agent for the mobile variants present; None if none has theta."""
+    fig = _new_figure(7.5, 4.8)
+    ax = fig.add_subplot()
+    drawn = 0
+    for case, style in TRAJECTORY_STYLES.items():
+        results = cases.get(case)
+        theta = None if results is None else indexed_columns(results, "theta")
+        if theta is None:
+            continue
+        for i in range(theta.shape[1]):
+            ax.plot(
+                results["time"],
+                theta[:, i],
+                color=AGENT_COLOURS[i % len(AGENT_COLOURS)],
+                linestyle=style,
+                linewidth=1.6,
+                label=f"θ{i + 1}, {CASE_LABELS[case]}",
+            )
+        drawn += 1
+    if drawn == 0:
+        return None
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("θᵢ(t) [m]")
+    ax.set_xlim(left=0.0)
+    ax.set_ylim(0.0, l)
+    ax.set_title("Agent trajectories")
+    ax.grid(alpha=0.3)
+    # One legend column per case, one row per agent, below the axes and clear of the data.
+    fig.legend(loc="outside lower center", ncol=drawn, fontsize=8, frameon=False)
+    return _save(fig, path)
+
+
+def draw_gif(
+    results: np.ndarray, path: Path, l: float, eps: float, label: str = CASE_LABELS["mobile"]
+) -> Path | None:
+    """Animate the profile and the agent boxes of one case into a GIF; None without profile."""
+    grid = profile_grid(results, l)
+    if grid is None:
+        return None
+    x, w = grid
+    theta = indexed_columns(results, "theta")
+    t = np.asarray(results["time"], dtype=float)
+    frames = _subsample(len(t), GIF_FRAMES)
+
+    fig = Figure(figsize=(5.0, 3.0), dpi=80, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    finite = w[np.isfinite(w)]
+    lo = min(float(finite.min()), 0.0) if finite.size else -1.0
+    hi = max(float(finite.max()), 0.0) if finite.size else 1.0
+    pad = 0.05 * (hi - lo) if hi > lo else 1.0
+    ax.set_xlim(0.0, l)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("w(t, x)")
+    ax.axhline(0.0, color="0.6", linewidth=0.8)
+    ax.grid(alpha=0.3)
+    (line,) = ax.plot(x, w[frames[0]], color="black", linewidth=1.6)
+    band = blended_transform_factory(ax.transData, ax.transAxes)
+    boxes: list[Rectangle] = []
+    if theta is not None:
+        for i in range(theta.shape[1]):
+            box = Rectangle(
+                (theta[frames[0], i] - eps, 0.0),
+                2 * eps,
+                1.0,
+                transform=band,
+                facecolor=AGENT_COLOURS[i % len(AGENT_COLOURS)],
+                alpha=0.3,
+                edgecolor="none",
+                label=f"agent {i + 1}",
+            )
+            ax.add_patch(box)
+            boxes.append(box)
+        ax.legend(loc="upper right", fontsize=8)
+    title = ax.set_title(f"{label}, t = {t[frames[-1]]:5.2f} s")
+    # Lay out once with the widest title, then freeze it: re-running the layout per frame
+    # would double the drawing time and make the axes jitter.
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+
+    writer = PillowWriter(fps=GIF_FPS)
+    with writer.saving(fig, str(path), dpi=80):
+        for row in frames:
+            line.set_ydata(w[row])
+            for i, box in enumerate(boxes):
+                box.set_x(theta[row, i] - eps)
+            title.set_text(f"{label}, t = {t[row]:5.2f} s")
+            writer.grab_frame()
+    return path
+
+
+def draw_figures(
+    run_dir: Path, out_dir: Path, *, l: float = 1.0, eps: float = 0.035, gif: bool = True
+) -> list[Path]:
+    """Draw every figure the cases present in `run_dir` allow into `out_dir`; return their paths."""
+    run_dir = Path(run_dir)
+    out_dir = Path(out_dir)
+    cases = {c: r for c in CASES if (r := load_case(run_dir, c)) is not None}
+    if not cases:
+        return []
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written: list[Path | None] = []
+    # Both surfaces share one view, taken from the uncontrolled field when there is one.
+    view_case = next((cases[c] for c in ("uncontrolled", "mobile") if c in cases), None)
+    azim = 35.0 if view_case is None else surface_azimuth(view_case, l)
+    if "uncontrolled" in cases:
+        written.append(
+            draw_surface(
+                cases["uncontrolled"],
+                out_dir / "fig1_uncontrolled_surface.png",
+                "w(t, x) without control",
+                l,
+                azim,
+            )
+        )
+    if "mobile" in cases:
+        written.append(
+            draw_surface(
+                cases["mobile"],
+                out_dir / "fig2_mobile_surface.png",
+                f"w(t, x) with {CASE_LABELS['mobile']}",
+                l,
+                azim,
+            )
+        )
+    written.append(draw_norms(cases, out_dir / "fig3_norms.png"))
+    written.append(draw_profiles(cases, out_dir / "fig4_profiles.png", l, eps))
+    written.append(draw_trajectories(cases, out_dir / "fig5_trajectories.png", l))
+    if gif and "mobile" in cases:
+        written.append(draw_gif(cases["mobile"], out_dir / "agents.gif", l, eps))
+    return [p for p in written if p is not None]

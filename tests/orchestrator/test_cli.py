@@ -1,0 +1,123 @@
+"""The `dps-cosim` command line, end to end on a short version of the paper's scenario."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from fmpy.util import read_csv
+
+from orchestrator.master import Execution, GaussSeidel
+from orchestrator.observers import ProgressBar
+from orchestrator.slaves import DirectAgents, DirectPlant
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def test_run_writes_results_summary_and_figures(tmp_path, paper_fmus):
+    text = (
+        (ROOT / "scenarios" / "paper.toml")
+        .read_text()
+        .replace("stop_time = 20.0", "stop_time = 2.0")
+    )
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text)
+    out = tmp_path / "out"
+    res = cli(
+        "run",
+        str(scenario),
+        "--out",
+        str(out),
+        "--fmus",
+        str(paper_fmus["plant"].parent),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    for case in (
+        "uncontrolled",
+        "fixed",
+        "mobile",
+        "mobile_as_printed",
+        "corollary1",
+        "mobile_tau_varying",
+    ):
+        r = read_csv(out / case / "results.csv")
+        assert r.dtype.names[0] == "time" and len(r) == 201  # one row per step, t = 0 included
+        for col in ("w_norm", "theta[1]", "theta_dot[2]", "u[1]", "y[2]", "f[1]", "w_profile[101]"):
+            assert col in r.dtype.names
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["cases"]) >= {"fixed", "mobile"} and s["engine"] == "fmi"
+    assert s["cases"]["mobile"]["ratios_to_fixed"]["int_w2"] is not None
+    assert (out / "summary.md").read_text().startswith("# Summary")
+    figs = sorted(p.name for p in (out / "figures").iterdir())
+    assert figs == [
+        "agents.gif",
+        "fig1_uncontrolled_surface.png",
+        "fig2_mobile_surface.png",
+        "fig3_norms.png",
+        "fig4_profiles.png",
+        "fig5_trajectories.png",
+    ]
+    assert "mobile" in res.stdout and "∫‖w‖²/fixed" in res.stdout
+
+
+def test_run_refuses_a_bad_scenario_with_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[plant]\na1 = 0.003\ntau_max = 3\n[cases.x]\n")
+    res = cli("run", str(bad), "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert res.returncode == 2
+    assert "unknown key 'tau_max' in table [plant]" in res.stderr.replace("\n", " ")
+
+
+def test_direct_engine_runs_the_same_scenario(tmp_path):
+    text = (
+        (ROOT / "scenarios" / "paper.toml")
+        .read_text()
+        .replace("stop_time = 20.0", "stop_time = 0.5")
+    )
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text)
+    res = cli(
+        "run",
+        str(scenario),
+        "--case",
+        "mobile",
+        "--engine",
+        "direct",
+        "--no-figures",
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["engine"] == "direct"
+
+
+def test_progress_bar_appears_only_for_runs_longer_than_its_delay():
+    def run(delay: float) -> bool:
+        bar = ProgressBar("probe", delay=delay)
+        ex = Execution(
+            slaves={"plant": DirectPlant(2, 5), "agents": DirectAgents(2)},
+            start_time=0.0,
+            step_size=0.01,
+            n_steps=30,
+            algorithm=GaussSeidel(),
+            observers=[bar],
+        )
+        assert ex.run() is None
+        return bar.shown
+
+    assert run(0.0) is True
+    assert run(60.0) is False
