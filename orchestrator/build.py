@@ -62,7 +62,7 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
         from pythonfmu.builder import FmuBuilder
     except ImportError as exc:
         raise BuildError(f"pythonfmu is not installed ({exc}); run `make venv` first") from exc
-    from orchestrator.gateway import install_gateway
+    from orchestrator.gateway import GatewayBuildError, install_gateway
 
     if model not in MODELS:
         raise BuildError(f"unknown model {model!r}; known models: {', '.join(MODELS)}")
@@ -104,7 +104,12 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
             )
         except Exception as exc:  # pythonfmu raises bare Exceptions and asserts
             raise BuildError(f"pythonfmu failed to build the {model} FMU: {exc}") from exc
-        install_gateway(Path(built))
+        try:
+            install_gateway(Path(built))
+        except GatewayBuildError as exc:
+            raise BuildError(
+                f"installing the C gateway into the {model} FMU failed: {exc}"
+            ) from exc
         tmp_target = fmu_path.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(fmu_path)
