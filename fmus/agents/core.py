@@ -16,7 +16,7 @@ import numpy as np
 
 from fmus.agents.config import MOBILE_LAWS, AgentsConfig
 from fmus.agents.laws import feedback, field_force, total_force
-from fmus.common.errors import InputError
+from fmus.common.errors import InputError, finite_inputs
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class AgentsCore:
         if rates is None or not any(np.any(r) for r in rates):
             field = field_force(self.cfg, theta0, y, w_minus, w_plus)
         else:
-            dy, dwm, dwp = self._inputs(*rates)
+            dy, dwm, dwp = self._inputs(*rates, rates=True)
 
             def field(s: float) -> np.ndarray:
                 return field_force(
@@ -147,15 +147,7 @@ class AgentsCore:
         self.theta_dot = np.asarray(snap["theta_dot"], dtype=float).copy()
         self._wall_reported = {int(i) for i in snap["wall_reported"]}
 
-    def _inputs(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-        out = []
-        for key, a in zip(("y", "w_minus", "w_plus"), arrays, strict=True):
-            v = np.asarray(a, dtype=float)
-            if v.shape != (self.cfg.n_agents,):
-                raise InputError(key, f"has shape {v.shape}, expected ({self.cfg.n_agents},)")
-            bad = np.flatnonzero(~np.isfinite(v))
-            if bad.size:
-                i = int(bad[0])
-                raise InputError(f"{key}[{i + 1}]", f"= {v[i]} is not finite; the step is refused")
-            out.append(v)
-        return tuple(out)
+    def _inputs(self, *arrays: np.ndarray, rates: bool = False) -> tuple[np.ndarray, ...]:
+        keys = ("dy/dt", "dw_minus/dt", "dw_plus/dt") if rates else ("y", "w_minus", "w_plus")
+        n = self.cfg.n_agents
+        return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=True))

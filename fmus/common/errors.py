@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
+import numpy as np
+
 
 class ConfigError(ValueError):
     """A configuration value is out of its allowed range; `key` names the parameter."""
@@ -58,3 +60,15 @@ def require_one_of(key: str, value: str, allowed: Iterable[str]) -> str:
         listed = ", ".join(repr(o) for o in options)
         raise ConfigError(key, f"unknown value {value!r}; valid values are {listed}")
     return value
+
+
+def finite_inputs(key: str, values: object, n: int) -> np.ndarray:
+    """values as a float array of shape (n,); InputError naming key[i] if one is not finite."""
+    v = np.asarray(values, dtype=float)
+    if v.shape != (n,):
+        raise InputError(key, f"has shape {v.shape}, expected ({n},)")
+    bad = np.flatnonzero(~np.isfinite(v))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"{key}[{i + 1}]", f"= {v[i]} is not finite; the step is refused")
+    return v

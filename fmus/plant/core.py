@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from scipy.special import lambertw
 
-from fmus.common.errors import InputError
+from fmus.common.errors import InputError, finite_inputs
 from fmus.plant.buffer import HistoryBuffer
 from fmus.plant.config import PlantConfig
 from fmus.plant.space import box_load, l2_norm, mass_and_stiffness, mass_matvec, point_values
@@ -129,7 +129,7 @@ class PlantCore:
         theta = self._check("theta", theta)
         theta_dot = self._check("theta_dot", theta_dot)
         u = self._check("u", u)
-        u_rate = np.zeros_like(u) if u_rate is None else self._check("u_rate", u_rate)
+        u_rate = np.zeros_like(u) if u_rate is None else self._check("du/dt", u_rate)
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         if not math.isfinite(t) or abs(t - self.t) > 1e-9 * max(1.0, abs(t)):
@@ -250,14 +250,7 @@ class PlantCore:
 
     # -- checks --------------------------------------------------------------------------------
     def _check(self, key: str, values: np.ndarray) -> np.ndarray:
-        v = np.asarray(values, dtype=float)
-        if v.shape != (self.cfg.n_agents,):
-            raise InputError(key, f"has shape {v.shape}, expected ({self.cfg.n_agents},)")
-        bad = np.flatnonzero(~np.isfinite(v))
-        if bad.size:
-            i = int(bad[0])
-            raise InputError(f"{key}[{i + 1}]", f"= {v[i]} is not finite; the step is refused")
-        return v
+        return finite_inputs(key, values, self.cfg.n_agents)
 
     def _outside_warnings(self, theta: np.ndarray) -> list[str]:
         out = []
