@@ -188,6 +188,48 @@ def readme(
     console.print(f"updated {readme_path} and {len(pngs)} figures in {images}")
 
 
+@app.command()
+def analyze(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    case: str = typer.Option(..., "--case", help="the case to analyse"),
+    out: Path = typer.Option(
+        None, "--out", help="folder (default results/<scenario>/analysis/<case>)"
+    ),
+    engine: str = typer.Option(
+        "direct", "--engine", help="engine for the trajectory: direct or fmi"
+    ),
+    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
+) -> None:
+    """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map."""
+    from orchestrator.analysis import analyze_case
+    from orchestrator.runner import fmus_for, run_case
+    from orchestrator.scenario import ScenarioError, load_scenario
+
+    try:
+        c = load_scenario(scenario).case(case)
+    except ScenarioError as exc:
+        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    paths = fmus_for(c, fmus) if engine == "fmi" else None
+    run = run_case(c, engine, paths, sink=_sink(False), progress=True, base_dir=scenario.parent)
+    if not run.ok:
+        err_console.print(f"[red]the case failed:[/red] {escape(str(run.error))}")
+        raise typer.Exit(1)
+    out_dir = out or Path("results") / scenario.stem / "analysis" / case
+    report = analyze_case(c, run, out_dir, grid_points=grid)
+    console.print(escape(report["certificate"]["verdict"]), highlight=False)
+    decay = report["decay"]
+    if "alpha_at_theta0" in decay:
+        console.print(f"frozen-position decay rate at θ0: α = {decay['alpha_at_theta0']:.5f} 1/s")
+    if "best_fixed_placement" in decay:
+        b = decay["best_fixed_placement"]
+        console.print(
+            f"best fixed placement: θ = ({b[0]:.3f}, {b[1]:.3f}), α = {decay['alpha_best']:.5f} 1/s"
+        )
+    console.print(f"written: {out_dir / 'analysis.json'} and {len(report['figures'])} figures")
+
+
 def main() -> None:
     """Entry point of the console script."""
     app()
