@@ -5,11 +5,15 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import site
+import sys
+import sysconfig
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import fmus
+from fmus.common.environment import ENVIRONMENT_FILE
 from fmus.common.slave import BUILD_FILE
 
 FMUS_DIR = Path(fmus.__file__).resolve().parent
@@ -47,13 +51,44 @@ def _package_files() -> list[Path]:
 
 
 def build_key(model: str, options: BuildOptions) -> str:
-    """A hash of every source file of the FMU package and of the build options."""
+    """A hash of every source file of the FMU package, the build options and the Python."""
     h = hashlib.sha256()
-    h.update(json.dumps([model, options.n_agents, options.profile_points]).encode())
+    # The FMUs record this environment (see _environment_files): another venv is another build.
+    h.update(
+        json.dumps(
+            [model, options.n_agents, options.profile_points, sys.prefix, sys.version]
+        ).encode()
+    )
     for p in _package_files():
         h.update(str(p.relative_to(FMUS_DIR)).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
+
+
+def _environment_files(stage: Path) -> list[Path]:
+    """resources/dps_python.txt (the libpython the gateway loads in C hosts, and its home) and
+    resources/dps_environment.json (this environment's site directories, for sys.path)."""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    libpython = Path(libdir) / soname
+    if not (sysconfig.get_config_var("Py_ENABLE_SHARED") and libpython.is_file()):
+        raise BuildError(
+            f"this Python ({sys.executable}) has no shared libpython, so C hosts could not run "
+            "the FMUs; use a Python built with --enable-shared (Debian's, or pyenv's with "
+            "PYTHON_CONFIGURE_OPTS=--enable-shared)"
+        )
+    py = stage / "dps_python.txt"
+    py.write_text(f"libpython={libpython}\nhome={sys.base_prefix}\n", encoding="utf-8")
+    sites = [
+        *site.getsitepackages(),
+        *([site.getusersitepackages()] if site.ENABLE_USER_SITE else []),
+    ]
+    env = stage / ENVIRONMENT_FILE
+    env.write_text(
+        json.dumps({"python": sys.executable, "version": sys.version, "site": sites}, indent=2),
+        encoding="utf-8",
+    )
+    return [py, env]
 
 
 def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool = False) -> Path:
@@ -80,6 +115,7 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
         shutil.copytree(FMUS_DIR, pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         script = stage / script_name
         shutil.copy2(FMUS_DIR / model / script_name, script)
+        env_files = _environment_files(stage)
         build_file = stage / BUILD_FILE
         build_file.write_text(
             json.dumps({"n": options.n_agents, "K": options.profile_points, "key": key})
@@ -94,7 +130,7 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
             built = FmuBuilder.build_FMU(
                 script,
                 dest=dest,
-                project_files=[pkg, build_file],
+                project_files=[pkg, build_file, *env_files],
                 documentation_folder=docs,
                 canGetAndSetFMUstate=True,
                 canSerializeFMUstate=True,

@@ -6,6 +6,11 @@ regular expression. `Fmi2Slave` is therefore the project's guarded base class un
 
 from __future__ import annotations
 
+# First: in a C host this puts the build's site-packages (numpy, scipy) on sys.path.
+import fmus.common.environment  # noqa: F401
+
+# isort: split
+
 from typing import Any
 
 import numpy as np

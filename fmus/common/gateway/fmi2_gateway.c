@@ -249,23 +249,76 @@ static fmi2Status gateway_end(GatewayInstance *gw, fmi2Status status)
 /* Loading pythonfmu.                                                        */
 /* ------------------------------------------------------------------------ */
 
+static void gateway_set_load_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+
 /*
- * HOOK (intentionally empty): preload libpython with RTLD_GLOBAL.
+ * Make the Python C API visible to pythonfmu in any host.
  *
- * pythonfmu's binary is not linked against libpython; it relies on the
- * Python C API symbols already being globally visible in the host process
- * (true when the host is a Python program such as fmpy).  A later change
- * will dlopen the matching libpython here with RTLD_NOW | RTLD_GLOBAL
- * before pythonfmu is loaded, so that non-Python hosts work too.  Called
- * with s_load_mutex held; return nonzero on success (errors go to
- * s_load_error).
+ * pythonfmu's binary calls the C API but does not link libpython, so a C host that dlopens the
+ * FMU (RTLD_LOCAL, as FMIL, OMSimulator and libcosim do) has no _Py_NoneStruct. A Python host
+ * (fmpy) already has the API in its global scope: nothing to do. Otherwise the build recorded
+ * the libpython it was made with in resources/dps_python.txt ("libpython=…", "home=…"); it is
+ * opened RTLD_GLOBAL so pythonfmu and numpy's extension modules resolve against it, and, when
+ * no interpreter runs yet and PYTHONHOME is unset, the Python home is set to its prefix (so
+ * the result does not depend on which python3 comes first on PATH). Called with s_load_mutex
+ * held; returns nonzero on success (errors go to s_load_error).
  */
-static int gateway_preload_python_hook(void)
+static int gateway_preload_python_hook(const char *resourcesDir)
 {
+    char file[4096];
+    char line[4096];
+    char libpython[4096] = "";
+    char home[4096] = "";
+    FILE *fh;
+    void *handle;
+    int (*isInitialized)(void);
+
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL) {
+        return 1;
+    }
+    if (resourcesDir == NULL ||
+        snprintf(file, sizeof file, "%s/dps_python.txt", resourcesDir) >= (int)sizeof file) {
+        gateway_set_load_error("gateway: the resource folder path is too long");
+        return 0;
+    }
+    fh = fopen(file, "r");
+    if (fh == NULL) {
+        gateway_set_load_error("gateway: this FMU runs Python, but %s is missing, so the Python it "
+                               "was built with is unknown; rebuild it with `dps-cosim build`", file);
+        return 0;
+    }
+    while (fgets(line, sizeof line, fh) != NULL) {
+        line[strcspn(line, "\r\n")] = '\0';
+        if (strncmp(line, "libpython=", 10) == 0) {
+            snprintf(libpython, sizeof libpython, "%s", line + 10);
+        } else if (strncmp(line, "home=", 5) == 0) {
+            snprintf(home, sizeof home, "%s", line + 5);
+        }
+    }
+    fclose(fh);
+    if (libpython[0] == '\0') {
+        gateway_set_load_error("gateway: %s names no libpython", file);
+        return 0;
+    }
+    dlerror();
+    handle = dlopen(libpython, RTLD_NOW | RTLD_GLOBAL);
+    if (handle == NULL) {
+        const char *err = dlerror();
+        gateway_set_load_error(
+            "gateway: this FMU runs Python and needs the Python it was built with, %s (%s). "
+            "On another machine install that Python version with numpy and scipy (pip install "
+            "dps-cosim) and rebuild the FMU with `dps-cosim build`, or package an environment "
+            "with `pythonfmu deploy`",
+            libpython, err ? err : "dlopen failed");
+        return 0;
+    }
+    memcpy(&isInitialized, &(void *){dlsym(handle, "Py_IsInitialized")}, sizeof isInitialized);
+    if (isInitialized != NULL && !isInitialized() && getenv("PYTHONHOME") == NULL && home[0] != '\0') {
+        setenv("PYTHONHOME", home, 0);
+    }
     return 1;
 }
 
-static void gateway_set_load_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 static void gateway_set_load_error(const char *fmt, ...)
 {
     va_list args;
@@ -274,7 +327,7 @@ static void gateway_set_load_error(const char *fmt, ...)
     va_end(args);
 }
 
-static int gateway_do_load(void)
+static int gateway_do_load(const char *resourcesDir)
 {
     Dl_info info;
     const char *slash;
@@ -306,7 +359,7 @@ static int gateway_do_load(void)
     path[dirLength] = '/';
     memcpy(path + dirLength + 1, GATEWAY_INNER_RELPATH, sizeof GATEWAY_INNER_RELPATH);
 
-    if (!gateway_preload_python_hook()) {
+    if (!gateway_preload_python_hook(resourcesDir)) {
         free(path);
         return 0;
     }
@@ -344,12 +397,12 @@ static int gateway_do_load(void)
 }
 
 /* Load pythonfmu once per process; the outcome (also a failure) is kept. */
-static int gateway_load_inner(void)
+static int gateway_load_inner(const char *resourcesDir)
 {
     int ok;
     pthread_mutex_lock(&s_load_mutex);
     if (s_load_state == 0) {
-        s_load_state = gateway_do_load() ? 1 : -1;
+        s_load_state = gateway_do_load(resourcesDir) ? 1 : -1;
     }
     ok = s_load_state == 1;
     pthread_mutex_unlock(&s_load_mutex);
@@ -613,11 +666,16 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         gateway_instance_free(gw);
         return NULL;
     }
-    if (!gateway_load_inner()) {
-        gateway_log(gw, fmi2Fatal, "%s", s_load_error);
-        free(uri);
-        gateway_instance_free(gw);
-        return NULL;
+    {
+        char *resourcesDir = gateway_resource_path(gw, fmuResourceLocation);
+        int loaded = gateway_load_inner(resourcesDir);
+        free(resourcesDir);
+        if (!loaded) {
+            gateway_log(gw, fmi2Fatal, "%s", s_load_error);
+            free(uri);
+            gateway_instance_free(gw);
+            return NULL;
+        }
     }
 
     gw->innerCallbacks.logger = gateway_logger;

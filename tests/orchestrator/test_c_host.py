@@ -1,0 +1,161 @@
+"""The FMUs in a C host where no Python runs: unzip, dlopen RTLD_LOCAL, full FMI call sequence."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from orchestrator.master import CONNECTIONS
+from orchestrator.runner import run_case
+from orchestrator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+HOST_SOURCE = ROOT / "tests" / "chost" / "fmi_host.c"
+GROUPS = {
+    "theta": "positions",
+    "theta_dot": "positions",
+    "u": "actuation",
+    "y": "sensing",
+    "w_minus": "sensing",
+    "w_plus": "sensing",
+}
+RECORD = (
+    "w_norm",
+    "theta[1]",
+    "theta[2]",
+    "theta_dot[1]",
+    "y[1]",
+    "y[2]",
+    "u[1]",
+    "u[2]",
+    "f[1]",
+    "w_profile[30]",
+)
+
+
+@pytest.fixture(scope="module")
+def c_host(tmp_path_factory) -> Path:
+    """The C host, compiled with gcc against fmpy's FMI headers."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.fail("gcc is needed to build the C host")
+    out = tmp_path_factory.mktemp("chost") / "fmi_host"
+    headers = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run(
+        [
+            gcc,
+            "-std=c11",
+            "-D_DEFAULT_SOURCE",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-I",
+            str(headers),
+            str(HOST_SOURCE),
+            "-o",
+            str(out),
+            "-ldl",
+        ],
+        check=True,
+    )
+    return out
+
+
+def _value(v, kind: str) -> str:
+    if kind == "String":
+        return str(v)
+    if kind == "Integer":
+        return str(int(v))
+    return "inf" if math.isinf(v) else repr(float(v))
+
+
+def write_plan(case, fmus: dict[str, Path], work: Path, t_end: float, step: float) -> Path:
+    """The C host's plan: both FMUs, every parameter of the case, the links, the records."""
+    md = {name: read_model_description(str(path)) for name, path in fmus.items()}
+    vr = {name: {v.name: v for v in m.modelVariables} for name, m in md.items()}
+    lines = []
+    for name, path in fmus.items():
+        lines.append(
+            f"fmu {name} {path} {work / name} {md[name].coSimulation.modelIdentifier} "
+            f"{md[name].guid}"
+        )
+    for fmu, params in (("plant", case.plant), ("agents", case.agents)):
+        for key, value in params.items():
+            var = vr[fmu][key]
+            lines.append(
+                f"param {fmu} {var.valueReference} {var.type[0].lower()} {_value(value, var.type)}"
+            )
+    n = case.master.n_agents
+    for src, sv, dst, dv in CONNECTIONS:
+        for i in range(1, n + 1):
+            lines.append(
+                f"link {GROUPS[sv]} {src} {vr[src][f'{sv}[{i}]'].valueReference} "
+                f"{dst} {vr[dst][f'{dv}[{i}]'].valueReference}"
+            )
+    for col in RECORD:
+        fmu = "agents" if col.split("[")[0] in ("theta", "theta_dot", "u", "f") else "plant"
+        lines.append(f"record {col} {fmu} {vr[fmu][col].valueReference}")
+    lines += [f"run 0 {t_end!r} {step!r}", f"out {work / 'c_host.csv'}"]
+    plan = work / "plan.txt"
+    plan.write_text("\n".join(lines) + "\n")
+    return plan
+
+
+@pytest.mark.parametrize("case_name", ["mobile", "mobile_tau_varying"])
+def test_c_host_matches_the_fmpy_master(c_host, paper_fmus, tmp_path, case_name):
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    case = sc.case(case_name)
+    case = dataclasses.replace(
+        case,
+        master=dataclasses.replace(
+            case.master, stop_time=3.0, scheme="gauss-seidel", interpolate=False
+        ),
+    )
+    plan = write_plan(case, paper_fmus, tmp_path, 3.0, case.master.step)
+    # No Python runs in this process and no virtual environment is on PATH.
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"), "LANG": "C.UTF-8"}
+    res = subprocess.run(
+        [str(c_host), str(plan)], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
+    assert "300 steps done" in res.stdout
+    got = np.genfromtxt(tmp_path / "c_host.csv", delimiter=",", names=True, deletechars="")
+    ours = run_case(case, "fmi", paper_fmus).result
+    assert np.array_equal(got["time"], ours["time"])
+    worst = max(float(np.max(np.abs(got[c] - ours[c]))) for c in RECORD)
+    print(f"{case_name}: largest |C host − fmpy master| over {len(RECORD)} outputs: {worst:.3e}")
+    assert worst <= 1e-12
+
+
+def test_c_host_reports_a_missing_python_clearly(c_host, paper_fmus, tmp_path):
+    """With the recorded libpython gone, the gateway says what the FMU needs."""
+    import zipfile
+
+    broken = tmp_path / "DpsPlant.fmu"
+    with zipfile.ZipFile(paper_fmus["plant"]) as src, zipfile.ZipFile(broken, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "resources/dps_python.txt":
+                data = b"libpython=/nonexistent/libpython3.11.so.1.0\nhome=/nonexistent\n"
+            dst.writestr(item, data)
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    plan = write_plan(
+        sc.case("fixed"), {"plant": broken, "agents": paper_fmus["agents"]}, tmp_path, 0.1, 0.01
+    )
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
+    res = subprocess.run(
+        [str(c_host), str(plan)], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode != 0
+    assert "needs the Python it was built with, /nonexistent/libpython3.11.so.1.0" in res.stderr
+    assert "pythonfmu deploy" in res.stderr
