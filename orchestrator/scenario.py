@@ -14,7 +14,7 @@ values out of range (the configs' own bounds) are refused with a ScenarioError.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -101,6 +101,12 @@ class Scenario:
     description: str
     path: Path
     cases: dict[str, Case]
+    #: Each case's tables as written (base tables with the case's overrides, not yet resolved):
+    #: {"master": {...}, "plant": {...}, "agents": {...}}, for tools that change some values
+    #: and resolve the case again (parameter sweeps).
+    tables: dict[str, dict[str, dict[str, Any]]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     def case(self, name: str) -> Case:
         """The case `name`, or ScenarioError listing the cases there are."""
@@ -121,7 +127,7 @@ def _check_keys(table: dict[str, Any], allowed: tuple[str, ...], where: str) -> 
 
 def _expand_agents(table: dict[str, Any], n: int, where: str) -> dict[str, Any]:
     """Lists and scalars of per-agent parameters → name[i]; Gamma's nested list → Gamma[i,j]."""
-    per_agent = {name for name, _, _ in PER_AGENT}
+    per_agent = {spec[0] for spec in PER_AGENT}
     out: dict[str, Any] = {}
     for key, value in table.items():
         if key in per_agent:
@@ -148,7 +154,7 @@ def _agent_keys(n: int) -> tuple[str, ...]:
     names = [s.name for s in agents_parameters(n) if "[" not in s.name]
     return (
         *names,
-        *(name for name, _, _ in PER_AGENT),
+        *(spec[0] for spec in PER_AGENT),
         "Gamma",
         *(s.name for s in agents_parameters(n) if "[" in s.name),
     )
@@ -201,6 +207,7 @@ def load_scenario(path: str | Path) -> Scenario:
     if not cases_table:
         raise ScenarioError(f"{path.name}: [cases] is empty")
     cases: dict[str, Case] = {}
+    tables: dict[str, dict[str, dict[str, Any]]] = {}
     for case_name, case in cases_table.items():
         where = f"cases.{case_name}"
         if not isinstance(case, dict):
@@ -219,12 +226,13 @@ def load_scenario(path: str | Path) -> Scenario:
         description = case.get("description", "")
         if not isinstance(description, str):
             raise ScenarioError(f"[{where}] description: must be a string")
+        tables[case_name] = {
+            "master": c_master,
+            "plant": {**plant, **case.get("plant", {})},
+            "agents": {**agents, **case.get("agents", {})},
+        }
+        t = tables[case_name]
         cases[case_name] = _resolve(
-            case_name,
-            description,
-            c_master,
-            {**plant, **case.get("plant", {})},
-            {**agents, **case.get("agents", {})},
-            path.parent,
+            case_name, description, t["master"], t["plant"], t["agents"], path.parent
         )
-    return Scenario(head.get("name", path.stem), head.get("description", ""), path, cases)
+    return Scenario(head.get("name", path.stem), head.get("description", ""), path, cases, tables)

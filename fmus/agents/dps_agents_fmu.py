@@ -50,7 +50,7 @@ class DpsAgents(Fmi2Slave):
         self.state_arrays = ("y", "w_minus", "w_plus", "y_rate", "w_minus_rate", "w_plus_rate")
 
         for spec in agents_parameters(n):
-            self.parameter(spec.name, spec.default, spec.description)
+            self.parameter(spec.name, spec.default, spec.description, spec.unit)
 
         self.array_input(
             "y", self.y, "sensor reading y_i (from the plant)", self._invalidate, self.y_rate
@@ -73,13 +73,14 @@ class DpsAgents(Fmi2Slave):
         for i in range(n):
             a = i + 1
             self.output(
-                f"theta[{a}]", lambda i=i: self._o().theta[i], f"position theta_{a} [m]", []
+                f"theta[{a}]", lambda i=i: self._o().theta[i], f"position theta_{a} [m]", [], "m"
             )
             self.output(
                 f"theta_dot[{a}]",
                 lambda i=i: self._o().theta_dot[i],
                 f"velocity theta_{a}' [m/s]",
                 [],
+                "m/s",
             )
             self.output(
                 f"u[{a}]",
@@ -92,6 +93,7 @@ class DpsAgents(Fmi2Slave):
                 lambda i=i: self._o().f[i],
                 f"guidance force f_{a} [N]",
                 [*all_y, f"w_minus[{a}]", f"w_plus[{a}]"],
+                "N",
             )
 
     # -- parameters → validated config ------------------------------------------------------

@@ -13,12 +13,12 @@ _D = AgentsConfig()
 
 #: Per-agent parameters, registered as name[i], i = 1..n: (name, default, description).
 PER_AGENT = (
-    ("m", _D.m[0], "mass m_{i} [kg], > 0"),
-    ("k", _D.k[0], "spring k_{i} [N/m], >= 0"),
-    ("d", _D.d[0], "damping d_{i} [N s/m], >= 0"),
-    ("r", _D.r[0], "non-interacting gain r_{i} (corollary laws), > 0"),
-    ("theta0", None, "initial position of agent {i} [m], in [eps, l - eps]"),
-    ("theta_dot0", 0.0, "initial velocity of agent {i} [m/s]"),
+    ("m", _D.m[0], "mass m_{i} [kg], > 0", "kg"),
+    ("k", _D.k[0], "spring k_{i} [N/m], >= 0", "N/m"),
+    ("d", _D.d[0], "damping d_{i} [N s/m], >= 0", "N.s/m"),
+    ("r", _D.r[0], "non-interacting gain r_{i} (corollary laws), > 0", ""),
+    ("theta0", None, "initial position of agent {i} [m], in [eps, l - eps]", "m"),
+    ("theta_dot0", 0.0, "initial velocity of agent {i} [m/s]", "m/s"),
 )
 
 
@@ -32,18 +32,18 @@ def agents_parameters(n: int) -> tuple[ParamSpec, ...]:
             "'corollary1_as_printed', 'fixed', 'off'",
         ),
         ParamSpec("p", _D.p, "guidance gain p, > 0"),
-        ParamSpec("eps", _D.eps, "box half-width eps [m]; must equal the plant's"),
-        ParamSpec("l", _D.l, "domain length l [m]; agents stay in [eps, l - eps]"),
-        ParamSpec("R", _D.R, "neighbour radius R [m], > 0 (INF: everyone is a neighbour)"),
-        ParamSpec("v_max", _D.v_max, "speed limit [m/s], > 0 (INF: none)"),
-        ParamSpec("f_max", _D.f_max, "force limit [N], > 0 (INF: none)"),
-        ParamSpec("dt_max", _D.dt_max, "largest RK4 substep [s], > 0"),
+        ParamSpec("eps", _D.eps, "box half-width eps [m]; must equal the plant's", "m"),
+        ParamSpec("l", _D.l, "domain length l [m]; agents stay in [eps, l - eps]", "m"),
+        ParamSpec("R", _D.R, "neighbour radius R [m], > 0 (INF: everyone is a neighbour)", "m"),
+        ParamSpec("v_max", _D.v_max, "speed limit [m/s], > 0 (INF: none)", "m/s"),
+        ParamSpec("f_max", _D.f_max, "force limit [N], > 0 (INF: none)", "N"),
+        ParamSpec("dt_max", _D.dt_max, "largest RK4 substep [s], > 0", "s"),
     ]
     theta0 = paper_positions(n)
     for i in range(n):
-        for name, default, text in PER_AGENT:
+        for name, default, text, unit in PER_AGENT:
             value = theta0[i] if name == "theta0" else default
-            specs.append(ParamSpec(f"{name}[{i + 1}]", value, text.format(i=i + 1)))
+            specs.append(ParamSpec(f"{name}[{i + 1}]", value, text.format(i=i + 1), unit))
     gamma = paper_gamma(n)
     for i in range(n):
         for j in range(n):

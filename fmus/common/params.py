@@ -12,11 +12,12 @@ from fmus.common.errors import ConfigError
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One FMU parameter: its name, its default (whose type is the parameter's) and meaning."""
+    """One FMU parameter: its name, its default (whose type is the parameter's), meaning, unit."""
 
     name: str
     default: float | int | str | bool
     description: str
+    unit: str = ""
 
     @property
     def kind(self) -> type:

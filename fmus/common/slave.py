@@ -27,6 +27,21 @@ from fmus.common.errors import ConfigError, InputError
 #: Written into every FMU's resources by the build: the sizes fixed at build time.
 BUILD_FILE = "dps_build.json"
 
+#: The units used by the FMUs, as exponents of the SI base units (FMI 2.0 BaseUnit).
+UNITS: dict[str, dict[str, int]] = {
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "rad": {"rad": 1},
+    "1/s": {"s": -1},
+    "m/s": {"m": 1, "s": -1},
+    "m2/s": {"m": 2, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+}
+
 #: The internal variable at value reference 0 that switches fmi2SetReal to input derivatives.
 INPUT_MODE = "dps_input_mode"
 
@@ -50,6 +65,7 @@ class GuardedSlave(Fmi2Slave):
         self.error: str | None = None
         self.initialized = False
         self._dependencies: dict[str, list[str]] = {}
+        self._units: dict[str, str] = {}
         self._rate_arrays: list[np.ndarray] = []
         # Value reference 0, by registering it first: the C gateway sets it to 1 around
         # fmi2SetReal to carry fmi2SetRealInputDerivatives (first time derivatives of inputs).
@@ -74,8 +90,11 @@ class GuardedSlave(Fmi2Slave):
             return json.load(fh)
 
     # -- variable registration ----------------------------------------------------------------
-    def parameter(self, name: str, value: float | int | str, description: str) -> None:
+    def parameter(
+        self, name: str, value: float | int | str, description: str, unit: str = ""
+    ) -> None:
         """Register a fixed parameter held in self.params[name]."""
+        self._units[name] = unit
         kind = String if isinstance(value, str) else Integer if isinstance(value, int) else Real
         self.params[name] = value
         self.register_variable(
@@ -103,6 +122,7 @@ class GuardedSlave(Fmi2Slave):
         description: str,
         on_set: Callable[[], None],
         rates: np.ndarray | None = None,
+        unit: str = "",
     ) -> None:
         """Register values[i] as the continuous Real input `name[i+1]`.
 
@@ -112,6 +132,7 @@ class GuardedSlave(Fmi2Slave):
         if rates is not None:
             self._rate_arrays.append(rates)
         for i in range(values.size):
+            self._units[f"{name}[{i + 1}]"] = unit
             self.register_variable(
                 Real(
                     f"{name}[{i + 1}]",
@@ -146,9 +167,15 @@ class GuardedSlave(Fmi2Slave):
         on_set()
 
     def output(
-        self, name: str, getter: Callable[[], float], description: str, depends_on: list[str]
+        self,
+        name: str,
+        getter: Callable[[], float],
+        description: str,
+        depends_on: list[str],
+        unit: str = "",
     ) -> None:
         """Register a continuous Real output that depends directly on the inputs `depends_on`."""
+        self._units[name] = unit
         self.register_variable(
             Real(
                 name,
@@ -165,6 +192,7 @@ class GuardedSlave(Fmi2Slave):
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         """pythonfmu's description, with the outputs' direct dependencies and InitialUnknowns."""
         root = super().to_xml(model_options or {})
+        self._add_units(root)
         # xs:double spells infinity INF; pythonfmu writes Python's "inf".
         for real in root.iter("Real"):
             start = real.get("start")
@@ -188,6 +216,27 @@ class GuardedSlave(Fmi2Slave):
         if len(initial):
             structure.append(initial)
         return root
+
+    def _add_units(self, root: Element) -> None:
+        """UnitDefinitions (SI base-unit exponents) and the unit of each Real that has one."""
+        used = set()
+        for sv in root.find("ModelVariables"):
+            unit = self._units.get(sv.get("name"), "")
+            real = sv.find("Real")
+            if unit and real is not None:
+                real.set("unit", unit)
+                used.add(unit)
+        if not used:
+            return
+        defs = Element("UnitDefinitions")
+        for unit in sorted(used):
+            SubElement(
+                SubElement(defs, "Unit", {"name": unit}),
+                "BaseUnit",
+                {k: str(v) for k, v in UNITS[unit].items()},
+            )
+        # The schema's order: UnitDefinitions come right after the CoSimulation element.
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
 
     # -- guarded FMI entry points ---------------------------------------------------------------
     def fail(self, message: str) -> None:

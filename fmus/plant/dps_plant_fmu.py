@@ -53,11 +53,17 @@ class DpsPlant(Fmi2Slave):
         self.state_arrays = ("theta", "theta_dot", "u", "u_rate")
 
         for spec in PLANT_PARAMETERS:
-            self.parameter(spec.name, spec.default, spec.description)
+            self.parameter(spec.name, spec.default, spec.description, spec.unit)
 
-        self.array_input("theta", self.theta, "position theta_i [m]", self._mark_positions)
         self.array_input(
-            "theta_dot", self.theta_dot, "velocity theta_i' [m/s] over the step", lambda: None
+            "theta", self.theta, "position theta_i [m]", self._mark_positions, unit="m"
+        )
+        self.array_input(
+            "theta_dot",
+            self.theta_dot,
+            "velocity theta_i' [m/s] over the step",
+            lambda: None,
+            unit="m/s",
         )
         self.array_input("u", self.u, "actuator signal u_i", lambda: None, self.u_rate)
         for i in range(self.n):

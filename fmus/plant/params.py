@@ -29,33 +29,35 @@ from fmus.plant.history import (
 _D = PlantConfig()
 
 PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("l", _D.l, "domain length l [m], > 0"),
-    ParamSpec("a1", _D.a1, "diffusion coefficient a1 [m2/s], > 0"),
-    ParamSpec("a2", _D.a2, "reaction coefficient a2 [1/s]"),
-    ParamSpec("a3", _D.a3, "delayed reaction coefficient a3 [1/s]"),
-    ParamSpec("eps", _D.eps, "box half-width eps [m], 0 < 2 eps < l"),
+    ParamSpec("l", _D.l, "domain length l [m], > 0", "m"),
+    ParamSpec("a1", _D.a1, "diffusion coefficient a1 [m2/s], > 0", "m2/s"),
+    ParamSpec("a2", _D.a2, "reaction coefficient a2 [1/s]", "1/s"),
+    ParamSpec("a3", _D.a3, "delayed reaction coefficient a3 [1/s]", "1/s"),
+    ParamSpec("eps", _D.eps, "box half-width eps [m], 0 < 2 eps < l", "m"),
     ParamSpec(
         "delay_profile",
         "constant",
         "tau(t): 'constant' (tau), 'sine' (tau + tau_amp sin(tau_omega t + tau_phase)), "
         "'table' (tau_table)",
     ),
-    ParamSpec("tau", 2.0, "delay tau [s] (the mean tau0 for 'sine'), >= 0"),
-    ParamSpec("tau_amp", 0.0, "sine delay amplitude [s], |tau_amp| <= tau"),
-    ParamSpec("tau_omega", 1.0, "sine delay angular frequency [rad/s], |tau_amp tau_omega| < 1"),
-    ParamSpec("tau_phase", 0.0, "sine delay phase [rad]"),
+    ParamSpec("tau", 2.0, "delay tau [s] (the mean tau0 for 'sine'), >= 0", "s"),
+    ParamSpec("tau_amp", 0.0, "sine delay amplitude [s], |tau_amp| <= tau", "s"),
+    ParamSpec(
+        "tau_omega", 1.0, "sine delay angular frequency [rad/s], |tau_amp tau_omega| < 1", "rad/s"
+    ),
+    ParamSpec("tau_phase", 0.0, "sine delay phase [rad]", "rad"),
     ParamSpec("tau_table", "0:2", "table delay 't:tau, t:tau, ...' [s:s], tau >= 0, slopes < 1"),
     ParamSpec("history", "paper", "phi(t,x) on [-tau_max, 0]: 'paper', 'zero', 'mode', 'table'"),
     ParamSpec("history_amp", 1.0, "mode history amplitude A"),
     ParamSpec(
-        "history_lambda", 0.0, "mode history rate lambda [1/s]: A e^(lambda t) sin(k pi x/l)"
+        "history_lambda", 0.0, "mode history rate lambda [1/s]: A e^(lambda t) sin(k pi x/l)", "1/s"
     ),
     ParamSpec("history_k", 1, "mode history mode number k >= 1"),
     ParamSpec(
         "history_table", "", "CSV 't, x1, x2, ...' for the 'table' history (relative to resources)"
     ),
     ParamSpec("n_cells", _D.n_cells, "number of uniform cells, >= l/eps"),
-    ParamSpec("dt_max", _D.dt_max, "largest internal time step [s], > 0"),
+    ParamSpec("dt_max", _D.dt_max, "largest internal time step [s], > 0", "s"),
     ParamSpec(
         "sensor", _D.sensor, "y_i: 'exact' box integral or 'two_point' eps (w(th-eps)+w(th+eps))"
     ),

@@ -198,3 +198,32 @@ def test_u_derivative_ramps_the_actuation_and_other_inputs_refuse_it(plant_fmu):
     assert err.value.status == 3
     assert "theta[1]: cannot be interpolated" in " ".join(err.value.messages)
     fmu.free()
+
+
+@pytest.mark.parametrize("fixture", ["plant_fmu", "agents_fmu"])
+def test_units_are_declared_with_si_base_units(request, fixture):
+    with zipfile.ZipFile(request.getfixturevalue(fixture)) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    units = {u.get("name"): u.find("BaseUnit").attrib for u in root.find("UnitDefinitions")}
+    declared = {
+        v.get("name"): v.find("Real").get("unit")
+        for v in root.find("ModelVariables")
+        if v.find("Real") is not None
+    }
+    expected = {"theta[1]": "m", "eps": "m"}
+    if fixture == "plant_fmu":
+        expected |= {
+            "a1": "m2/s",
+            "a2": "1/s",
+            "tau": "s",
+            "tau_omega": "rad/s",
+            "theta_dot[2]": "m/s",
+        }
+        assert declared["w_norm"] is None and declared["u[1]"] is None  # w carries no unit
+    else:
+        expected |= {"f[2]": "N", "m[1]": "kg", "d[2]": "N.s/m", "k[1]": "N/m", "R": "m"}
+    for name, unit in expected.items():
+        assert declared[name] == unit, name
+        assert unit in units
+    assert units.get("N") == {"kg": "1", "m": "1", "s": "-2"} or fixture == "plant_fmu"
+    assert units["m"] == {"m": "1"}
