@@ -66,8 +66,9 @@ def build_key(model: str, options: BuildOptions) -> str:
 
 
 def _environment_files(stage: Path) -> list[Path]:
-    """resources/dps_python.txt (the libpython the gateway loads in C hosts, and its home) and
-    resources/dps_environment.json (this environment's site directories, for sys.path)."""
+    """resources/dps_python.txt (the libpython the gateway loads in C hosts, and its home),
+    resources/dps_environment.json (this environment's site directories, for sys.path) and
+    resources/requirements.txt (numpy and scipy, for `pythonfmu deploy` on another machine)."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     libpython = Path(libdir) / soname
@@ -88,7 +89,13 @@ def _environment_files(stage: Path) -> list[Path]:
         json.dumps({"python": sys.executable, "version": sys.version, "site": sites}, indent=2),
         encoding="utf-8",
     )
-    return [py, env]
+    # `pythonfmu deploy` installs resources/requirements.txt into the Python it runs in.
+    import numpy
+    import scipy
+
+    req = stage / "requirements.txt"
+    req.write_text(f"numpy=={numpy.__version__}\nscipy=={scipy.__version__}\n", encoding="utf-8")
+    return [py, env, req]
 
 
 def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool = False) -> Path:

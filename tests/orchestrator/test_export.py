@@ -1,0 +1,190 @@
+"""`dps-cosim export`: the SSP archive and the OSP system structure of a case, read back."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from orchestrator.export import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
+from orchestrator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}
+
+
+@pytest.fixture(scope="module")
+def case():
+    return load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile_tau_varying")
+
+
+@pytest.fixture(scope="module")
+def exported(case, paper_fmus, tmp_path_factory):
+    return export_case(case, paper_fmus, tmp_path_factory.mktemp("export"))
+
+
+def parsed_value(text: str, fmi_type: str):
+    if fmi_type == "Real":
+        return float(text)
+    if fmi_type == "Integer":
+        return int(text)
+    return text
+
+
+def test_ssp_archive_holds_the_system_the_fmus_and_the_case(case, exported, paper_fmus):
+    with zipfile.ZipFile(exported.ssp) as zf:
+        assert sorted(zf.namelist()) == [
+            "SystemStructure.ssd",
+            "resources/DpsAgents.fmu",
+            "resources/DpsPlant.fmu",
+        ]
+        for model, name in (("plant", "DpsPlant.fmu"), ("agents", "DpsAgents.fmu")):
+            assert zf.read(f"resources/{name}") == paper_fmus[model].read_bytes()
+        text = zf.read("SystemStructure.ssd").decode()
+    # libcosim and ecos match the prefixes literally.
+    for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP_SSP), ("oms", OMS)):
+        assert f'xmlns:{prefix}="{uri}"' in text
+    root = ET.fromstring(text)
+    assert root.get("version") == "1.0"
+    comps = {c.get("name"): c for c in root.findall("ssd:System/ssd:Elements/ssd:Component", NS)}
+    assert list(comps) == ["plant", "agents"]
+    assert comps["plant"].get("source") == "resources/DpsPlant.fmu"
+    assert {c.get("type") for c in comps.values()} == {"application/x-fmu-sharedlibrary"}
+
+    def connector(comp, name):
+        (c,) = [
+            x
+            for x in comps[comp].iterfind("ssd:Connectors/ssd:Connector", NS)
+            if x.get("name") == name
+        ]
+        (t,) = list(c)
+        return c.get("kind"), t.tag.split("}")[1]
+
+    assert connector("plant", "theta[2]") == ("input", "Real")
+    assert connector("plant", "w_profile[101]") == ("output", "Real")
+    assert connector("agents", "u[1]") == ("output", "Real")
+    assert connector("plant", "n_cells") == ("parameter", "Integer")
+    assert connector("agents", "law") == ("parameter", "String")
+    for comp, params in (("plant", case.plant), ("agents", case.agents)):
+        (pset,) = comps[comp].findall(
+            "ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/ssv:ParameterSet", NS
+        )
+        assert pset.get("name") == case.name
+        got = {}
+        for p in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
+            (typed,) = list(p)
+            fmi_type = typed.tag.split("}")[1]
+            assert connector(comp, p.get("name")) == ("parameter", fmi_type)
+            got[p.get("name")] = parsed_value(typed.get("value"), fmi_type)
+        # Every parameter of the case, with its value; ∞ as the largest double (export.py).
+        want = {k: sys.float_info.max if v == float("inf") else v for k, v in params.items()}
+        assert got == want
+    assert got["R"] == sys.float_info.max and case.agents["R"] == float("inf")
+    conns = root.findall("ssd:System/ssd:Connections/ssd:Connection", NS)
+    ends = {
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in conns
+    }
+    assert len(conns) == len(ends) == 6 * 2
+    assert ("agents", "theta_dot[2]", "plant", "theta_dot[2]") in ends
+    assert ("plant", "w_plus[1]", "agents", "w_plus[1]") in ends
+    ex = root.find("ssd:DefaultExperiment", NS)
+    assert (float(ex.get("startTime")), float(ex.get("stopTime"))) == (0.0, 20.0)
+    fixed = ex.find(
+        "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']"
+        "/osp:Algorithm/osp:FixedStepAlgorithm",
+        NS,
+    )
+    assert float(fixed.get("baseStepSize")) == 0.01
+    oms = root.find(
+        "ssd:System/ssd:Annotations/ssc:Annotation[@type='org.openmodelica']"
+        "/oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+        NS,
+    )
+    assert oms.get("description") == "oms-ma" and float(oms.get("stepSize")) == 0.01
+
+
+def test_osp_file_follows_libcosims_schema_order_with_typed_initial_values(case, exported):
+    root = ET.parse(exported.osp).getroot()
+    assert root.tag == f"{{{OSP}}}OspSystemStructure" and root.get("version") == "0.1"
+    assert [c.tag.split("}")[1] for c in root] == [
+        "StartTime",
+        "EndTime",
+        "BaseStepSize",
+        "Algorithm",
+        "Simulators",
+        "Connections",
+    ]
+    assert root.findtext("o:Algorithm", namespaces=NS) == "fixedStep"
+    assert float(root.findtext("o:BaseStepSize", namespaces=NS)) == 0.01
+    sims = {s.get("name"): s for s in root.findall("o:Simulators/o:Simulator", NS)}
+    assert {n: s.get("source") for n, s in sims.items()} == {
+        "plant": "DpsPlant.fmu",
+        "agents": "DpsAgents.fmu",
+    }
+    for model in ("plant", "agents"):
+        assert (exported.osp.parent / sims[model].get("source")).is_file()
+    for comp, params in (("plant", case.plant), ("agents", case.agents)):
+        got = {}
+        for iv in sims[comp].iterfind("o:InitialValues/o:InitialValue", NS):
+            (typed,) = list(iv)
+            got[iv.get("variable")] = parsed_value(typed.get("value"), typed.tag.split("}")[1])
+        assert got == dict(params)  # INF (xs:double) reads back as inf
+    assert got["R"] == float("inf") and got["law"] == "theorem1"
+    pairs = [
+        tuple((v.get("simulator"), v.get("name")) for v in vc)
+        for vc in root.findall("o:Connections/o:VariableConnection", NS)
+    ]
+    assert len(pairs) == 12 and (("agents", "u[2]"), ("plant", "u[2]")) in pairs
+    assert not list(exported.osp.parent.glob(".*.tmp"))
+
+
+def test_export_refuses_a_case_for_other_fmus(paper_fmus, tmp_path):
+    case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
+    three = dataclasses.replace(case, master=dataclasses.replace(case.master, n_agents=3))
+    with pytest.raises(ExportError, match="n = 2 agents"):
+        export_case(three, paper_fmus, tmp_path)
+    extra = dataclasses.replace(case, plant={**case.plant, "tau_max": 3.0})
+    with pytest.raises(ExportError, match="no parameter 'tau_max'"):
+        export_case(extra, paper_fmus, tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def test_export_command_writes_the_default_folder(paper_fmus, tmp_path):
+    fmu_dir = str(paper_fmus["plant"].parent)
+    res = cli(
+        "export",
+        str(ROOT / "scenarios" / "paper.toml"),
+        "--case",
+        "fixed",
+        "--fmus",
+        fmu_dir,
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = tmp_path / "results" / "paper" / "export" / "fixed"
+    assert sorted(p.name for p in out.iterdir()) == [
+        "DpsAgents.fmu",
+        "DpsPlant.fmu",
+        "OspSystemStructure.xml",
+        "fixed.ssp",
+    ]
+    assert "--parameterSet fixed" in res.stdout.replace("\n", " ")
+    bad = cli("export", str(ROOT / "scenarios" / "paper.toml"), "--case", "nope", cwd=tmp_path)
+    assert bad.returncode == 2
+    assert "no case 'nope'" in bad.stderr.replace("\n", " ")
