@@ -97,16 +97,22 @@ def make_slaves(
     fmus: dict[str, Path] | None,
     sink: Callable[[LogRecord], None] | None,
     base_dir: Path | None,
+    unzip_dirs: dict[str, Path] | None = None,
 ) -> dict[str, Slave]:
-    """The two slaves of a case for the chosen engine."""
+    """The two slaves of a case for the chosen engine.
+
+    `unzip_dirs` ({"plant": dir, "agents": dir}) reuses existing extractions of the FMUs
+    (e.g. one per sweep worker process) instead of extracting them for this case.
+    """
     n, k = case.master.n_agents, case.master.profile_points
     if engine == "fmi":
         if fmus is None:
             raise ValueError("the fmi engine needs the FMU paths")
         slaves: dict[str, Slave] = {}
         try:
-            slaves["plant"] = FmuSlave(fmus["plant"], "plant", sink)
-            slaves["agents"] = FmuSlave(fmus["agents"], "agents", sink)
+            dirs = unzip_dirs or {}
+            for model in ("plant", "agents"):
+                slaves[model] = FmuSlave(fmus[model], model, sink, unzip_dir=dirs.get(model))
         except BaseException:
             for s in slaves.values():
                 s.finish()
@@ -137,6 +143,7 @@ def run_case(
     base_dir: Path | None = None,
     direct_substeps: int | None = None,
     scheme: str | None = None,
+    unzip_dirs: dict[str, Path] | None = None,
 ) -> CaseRun:
     """Run one case; a failure ends it early with what was recorded kept in the result."""
     m = case.master
@@ -151,7 +158,7 @@ def run_case(
     recorder = Recorder(recorded_variables(m.n_agents, m.profile_points), every=substeps)
     t0 = time.perf_counter()
     try:
-        slaves = make_slaves(case, engine, fmus, collect, base_dir)
+        slaves = make_slaves(case, engine, fmus, collect, base_dir, unzip_dirs)
     except CoSimError as exc:
         return CaseRun(case, engine, recorder.result(), time.perf_counter() - t0, str(exc), log=log)
     error: CoSimError | None = None

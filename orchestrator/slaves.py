@@ -47,11 +47,21 @@ class Slave(Protocol):
 
 
 class FmuSlave:
-    """An FMU through fmpy's FMU2Slave, with value references cached per list of names."""
+    """An FMU through fmpy's FMU2Slave, with value references cached per list of names.
 
-    def __init__(self, path: Path, name: str, sink: LogSink | None = None) -> None:
+    With `unzip_dir` an existing extraction of the FMU is used (and kept when the slave is
+    finished); without it the FMU is extracted into a temporary folder removed on finish.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        name: str,
+        sink: LogSink | None = None,
+        unzip_dir: Path | None = None,
+    ) -> None:
         self.name = name
-        self.fmu = FmuInstance(path, name, logging_on=True, sink=sink)
+        self.fmu = FmuInstance(path, name, logging_on=True, sink=sink, unzip_dir=unzip_dir)
         self.n_agents = len(self.fmu.names("theta"))
         self.call_seconds = 0.0
         self._vrs: dict[tuple[str, ...], list[int]] = {}
