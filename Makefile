@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 FMUDIR := build/fmus
 
-.PHONY: venv fmus demo figures test lint format bench clean
+.PHONY: venv fmus demo figures test lint format bench clean sysdeps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -33,12 +33,21 @@ format: venv
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-test: fmus lint
+# Debian packages the tests need: libtbb12 for ecos (ecospy's binaries link libtbb.so.12).
+# Quiet when installed; skipped where there is no apt-get.
+sysdeps:
+	@if command -v apt-get >/dev/null 2>&1 && ! dpkg -s libtbb12 >/dev/null 2>&1; then \
+		SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libtbb12; \
+	fi
+
+test: fmus lint sysdeps
 	$(BIN)/python -m pytest
 
 bench: fmus
 	$(BIN)/python benchmarks/plant_step_cost.py
 	$(BIN)/python benchmarks/cosim_vs_direct.py
+	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 
 clean:
 	rm -rf build results .pytest_cache

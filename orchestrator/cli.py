@@ -230,6 +230,208 @@ def analyze(
     console.print(f"written: {out_dir / 'analysis.json'} and {len(report['figures'])} figures")
 
 
+def _best_table(result, top: int = 5) -> Table:
+    """The `top` runs of lowest cost, best first."""
+    import math
+
+    from orchestrator.sweep import COSTS
+    from orchestrator.sweep.design import short_value
+
+    cost = result.cost
+    ok = sorted(
+        (r for r in result.rows if r.status == "ok" and math.isfinite(r.metrics[cost])),
+        key=lambda r: (r.metrics[cost], r.index),
+    )[:top]
+    table = Table(title=f"sweep {result.sweep.name}: lowest {COSTS[cost]}")
+    table.add_column("run")
+    params = [p.path for p in result.sweep.params]
+    for p in params:
+        table.add_column(p, justify="right")
+    for key, label in (("w_norm_end", "‖w(T)‖"), ("int_w2", "∫‖w‖² dt"), ("int_u2", "∫|u|² dt")):
+        table.add_column(label + (" ◂" if key == cost else ""), justify="right")
+    for k, r in enumerate(ok):
+        style = "bold green" if k == 0 else None
+        table.add_row(
+            r.run_id,
+            *(escape(short_value(r.values[p])) for p in params),
+            *(f"{r.metrics[m]:.5g}" for m in ("w_norm_end", "int_w2", "int_u2")),
+            style=style,
+        )
+    return table
+
+
+@app.command()
+def sweep(
+    sweep_file: Path = typer.Argument(..., help="sweep TOML file"),
+    scheduler: str = typer.Option(
+        None,
+        "--scheduler",
+        help="dask scheduler address tcp://host:port (default: a local cluster)",
+    ),
+    workers: int = typer.Option(
+        None,
+        "--workers",
+        help="local worker processes (default: one per core); with --scheduler, wait for this many",
+    ),
+    out: Path = typer.Option(None, "--out", help="results folder (default results/sweeps/<name>)"),
+    resume: bool = typer.Option(False, "--resume", help="skip the runs whose manifest row is ok"),
+    cost: str = typer.Option(
+        None, "--cost", help="int_w2, int_u2 or w_norm_end (default: the file's, else int_w2)"
+    ),
+    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    recycle: int = typer.Option(
+        100, "--recycle", help="replace each worker process after this many runs (0: never)"
+    ),
+    set_: list[str] = typer.Option(
+        None,
+        "--set",
+        help="PATH=VALUE set for every run, over the file's [overrides] (repeat), e.g. "
+        "master.stop_time=5",
+    ),
+) -> None:
+    """Run a parameter study: every sample of the design is one run on a dask worker."""
+    import tomllib
+
+    from orchestrator.sweep import COSTS, SweepError, load_sweep, run_sweep
+    from orchestrator.sweep.run import describe
+
+    extra = {}
+    for item in set_ or []:
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            err_console.print(f"[red]--set {escape(item)!r}:[/red] write PATH=VALUE")
+            raise typer.Exit(2)
+        try:
+            extra[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            extra[key.strip()] = text.strip()  # a bare word is a string: agents.law=fixed
+
+    if cost is not None and cost not in COSTS:
+        err_console.print(f"[red]--cost {escape(cost)!r}:[/red] choose one of {', '.join(COSTS)}")
+        raise typer.Exit(2)
+    if workers is not None and workers < 1:
+        err_console.print(f"[red]--workers {workers}:[/red] at least one worker is needed")
+        raise typer.Exit(2)
+    try:
+        sw = load_sweep(sweep_file, extra)
+    except SweepError as exc:
+        err_console.print(f"[red]sweep refused:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    out_dir = out or Path("results") / "sweeps" / sw.name
+    if (out_dir / "manifest.csv").is_file() and not resume:
+        console.print(
+            f"{escape(str(out_dir))} holds an earlier manifest: every run is done again "
+            "(--resume keeps the ok ones)"
+        )
+    where = scheduler or f"a local cluster of {workers or 'one per core'} worker processes"
+    console.print(
+        f"sweep {escape(sw.name)}: {len(sw.samples)} runs ({sw.design}) of "
+        f"{escape(sw.scenario.path.name)}:{escape(sw.case_name)}, engine {sw.engine}, on "
+        f"{escape(where)}"
+    )
+
+    def report(row) -> None:
+        if row.status == "failed":
+            console.print(
+                f"[red]✗ {row.run_id} failed[/red] ({escape(describe(row))}): "
+                f"{escape(str(row.error))}",
+                highlight=False,
+            )
+
+    try:
+        result = run_sweep(
+            sw,
+            out_dir,
+            scheduler=scheduler,
+            workers=workers,
+            resume=resume,
+            fmu_dir=fmus,
+            cost=cost,
+            recycle=recycle or None,
+            console=console,
+            on_run=report,
+        )
+    except BuildError as exc:
+        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    except (OSError, TimeoutError) as exc:
+        err_console.print(f"[red]no cluster:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: {escape(str(out_dir / 'manifest.csv'))} keeps the finished runs; "
+            "--resume goes on from there"
+        )
+        raise typer.Exit(130) from None
+    n_ok = sum(r.status == "ok" for r in result.rows)
+    kept = f", {len(result.skipped)} kept from the manifest" if result.skipped else ""
+    console.print(
+        f"{len(result.rows)} runs: {n_ok} ok, {len(result.failed)} failed "
+        f"({len(result.executed)} run now{kept}) in {result.wall_seconds:.1f} s"
+    )
+    best = result.best
+    if best is not None:
+        console.print(_best_table(result))
+        console.print(
+            f"best ({COSTS[result.cost]} = {best.metrics[result.cost]:.5g}): run {best.run_id}, "
+            f"{escape(describe(best))}",
+            highlight=False,
+        )
+    else:
+        console.print("[red]no run succeeded[/red]")
+    if result.heatmap is not None:
+        console.print(f"heat map: {escape(str(result.heatmap))}")
+    console.print(
+        f"manifest: {escape(str(result.manifest))}; runs in {escape(str(out_dir / 'runs'))}"
+    )
+    if result.failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def export(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    case: str = typer.Option(..., "--case", help="the case to export"),
+    out: Path = typer.Option(
+        None, "--out", help="folder (default results/<scenario>/export/<case>)"
+    ),
+    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+) -> None:
+    """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim)."""
+    from orchestrator.export import ExportError, export_case
+    from orchestrator.runner import fmus_for
+    from orchestrator.scenario import ScenarioError, load_scenario
+
+    try:
+        sc = load_scenario(scenario)
+        c = sc.case(case)
+    except ScenarioError as exc:
+        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    try:
+        paths = fmus_for(c, fmus)
+    except BuildError as exc:
+        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    out_dir = out or Path("results") / sc.name / "export" / case
+    try:
+        written = export_case(c, paths, out_dir)
+    except ExportError as exc:
+        err_console.print(f"[red]export refused:[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from exc
+    m = c.master
+    console.print(f"SSP: {escape(str(written.ssp))}", highlight=False)
+    console.print(f"OSP: {escape(str(written.osp))} (with both FMUs beside it)", highlight=False)
+    # ecos steps while t + h <= stop with t summed in floating point: give it half a step more.
+    console.print(
+        escape(
+            f"ecos: ecos simulate --path {written.ssp} --stepSize {m.step!r} "
+            f"--stopTime {m.stop_time + m.step / 2!r} --parameterSet {c.name}"
+        ),
+        highlight=False,
+    )
+
+
 def main() -> None:
     """Entry point of the console script."""
     app()
