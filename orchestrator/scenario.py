@@ -181,16 +181,21 @@ def _resolve(
     return Case(name, description, settings, plant_params, agents_params)
 
 
+def read_toml(path: Path, kind: str, error: type[ValueError]) -> dict[str, Any]:
+    """The TOML file's tables, or `error` saying the file is missing or not TOML."""
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise error(f"{kind} file {str(path)!r} does not exist") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path.name}: not valid TOML: {exc}") from exc
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every case is resolved and checked."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise ScenarioError(f"scenario file {str(path)!r} does not exist") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path.name}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "scenario", ScenarioError)
     _check_keys(data, ("scenario", "master", "plant", "agents", "cases"), "top level")
     head = data.get("scenario", {})
     _check_keys(head, ("name", "description"), "scenario")

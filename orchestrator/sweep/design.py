@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from fmus.agents.params import PER_AGENT, agents_parameters
 from fmus.common.errors import ConfigError
@@ -36,6 +35,7 @@ from orchestrator.scenario import (
     _expand_agents,
     _resolve,
     load_scenario,
+    read_toml,
 )
 
 DESIGNS = ("factorial", "lhs")
@@ -387,13 +387,7 @@ def load_sweep(path: str | Path, overrides: dict[str, Any] | None = None) -> Swe
     win over it), as `dps-cosim sweep --set` does.
     """
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise SweepError(f"sweep file {str(path)!r} does not exist") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{path.name}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "sweep", SweepError)
     try:
         _check_keys(data, ("sweep", "overrides", "parameters"), "top level")
         head = data.get("sweep")
