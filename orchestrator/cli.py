@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import sys
 from pathlib import Path
 
 import typer
@@ -433,8 +435,22 @@ def export(
 
 
 def main() -> None:
-    """Entry point of the console script."""
-    app()
+    """Entry point of the console script.
+
+    The process leaves with os._exit once the command has finished and flushed: in a Python
+    host, the exit-time teardown of pythonfmu's libraries has been seen to abort the process
+    ("corrupted double-linked list") after everything was written, turning a finished run
+    into a failed exit code. Everything the commands write is closed (and renamed into place)
+    before this point.
+    """
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from fmpy import extract
 
 from orchestrator.errors import CoSimError
 from orchestrator.fmi import LogRecord
@@ -246,13 +248,31 @@ def run_scenario(
     names = case_names or list(scenario.cases)
     cases = [scenario.case(n) for n in names]
     runs = []
-    for case in cases:
-        fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
-        run = run_case(
-            case, engine, fmus, sink=sink, progress=progress, base_dir=scenario.path.parent
-        )
-        write_case(run, out_dir)
-        runs.append(run)
-        if on_case is not None:
-            on_case(run)
+    # Each FMU is extracted once for the whole scenario: every fresh extraction maps another
+    # copy of the gateway and of pythonfmu's binary into the process, never unloaded.
+    extracted: dict[Path, Path] = {}
+    with tempfile.TemporaryDirectory(prefix="dps_run_") as tmp:
+        for case in cases:
+            fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
+            dirs = None
+            if fmus is not None:
+                for path in fmus.values():
+                    if path not in extracted:
+                        extracted[path] = Path(
+                            extract(str(path), unzipdir=tempfile.mkdtemp(dir=tmp))
+                        )
+                dirs = {name: extracted[path] for name, path in fmus.items()}
+            run = run_case(
+                case,
+                engine,
+                fmus,
+                sink=sink,
+                progress=progress,
+                base_dir=scenario.path.parent,
+                unzip_dirs=dirs,
+            )
+            write_case(run, out_dir)
+            runs.append(run)
+            if on_case is not None:
+                on_case(run)
     return runs
