@@ -448,6 +448,9 @@ def main() -> None:
         code = 0
     except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    from orchestrator.runner import remove_extractions
+
+    remove_extractions()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

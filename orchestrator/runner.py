@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
 import tempfile
 import time
 from collections.abc import Callable
@@ -20,6 +22,49 @@ from orchestrator.scenario import Case, Scenario
 from orchestrator.slaves import DirectAgents, DirectPlant, FmuSlave, Slave
 
 ENGINES = ("fmi", "direct")
+
+#: (resolved FMU path, mtime in ns) → the folder it was extracted to, in this process. One
+#: extraction per process: the gateway and pythonfmu's binary are never unloaded, so every fresh
+#: extraction would map two more copies of them into the process.
+_EXTRACTED: dict[tuple[str, int], Path] = {}
+_SCRATCH: list[Path] = []
+
+
+def _scratch() -> Path:
+    """This process's folder for extracted FMUs: inside the dask worker's local directory
+    (which dask removes when the worker closes) or a temporary folder; removed at exit."""
+    if not _SCRATCH:
+        root = None
+        try:
+            from distributed import get_worker
+
+            root = get_worker().local_directory
+        except (ImportError, ValueError):
+            pass
+        folder = Path(tempfile.mkdtemp(prefix="dps_fmus_", dir=root))
+        _SCRATCH.append(folder)
+    return _SCRATCH[0]
+
+
+@atexit.register
+def remove_extractions() -> None:
+    """Remove this process's extracted FMUs (at exit; call it before an os._exit)."""
+    for folder in _SCRATCH:
+        shutil.rmtree(folder, ignore_errors=True)
+    _SCRATCH.clear()
+    _EXTRACTED.clear()
+
+
+def extracted(path: str | Path) -> tuple[Path, bool]:
+    """The folder `path` is extracted to in this process, and whether this call extracted it."""
+    p = Path(path).resolve()
+    key = (str(p), p.stat().st_mtime_ns)
+    folder = _EXTRACTED.get(key)
+    if folder is not None and folder.is_dir():
+        return folder, False
+    target = tempfile.mkdtemp(prefix=f"{p.stem}_", dir=_scratch())
+    folder = _EXTRACTED[key] = Path(extract(str(p), unzipdir=target))
+    return folder, True
 
 
 @dataclass
@@ -115,13 +160,8 @@ def make_slaves(
             dirs = unzip_dirs or {}
             for model in ("plant", "agents"):
                 slaves[model] = FmuSlave(fmus[model], model, sink, unzip_dir=dirs.get(model))
-        except BaseException:
-            for s in slaves.values():
-                s.finish()
-            raise
-        try:
             _check_sizes(case, slaves, len(slaves["plant"].fmu.names("w_profile")))
-        except CoSimError:
+        except BaseException:
             for s in slaves.values():
                 s.finish()
             raise
@@ -248,31 +288,21 @@ def run_scenario(
     names = case_names or list(scenario.cases)
     cases = [scenario.case(n) for n in names]
     runs = []
-    # Each FMU is extracted once for the whole scenario: every fresh extraction maps another
-    # copy of the gateway and of pythonfmu's binary into the process, never unloaded.
-    extracted: dict[Path, Path] = {}
-    with tempfile.TemporaryDirectory(prefix="dps_run_") as tmp:
-        for case in cases:
-            fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
-            dirs = None
-            if fmus is not None:
-                for path in fmus.values():
-                    if path not in extracted:
-                        extracted[path] = Path(
-                            extract(str(path), unzipdir=tempfile.mkdtemp(dir=tmp))
-                        )
-                dirs = {name: extracted[path] for name, path in fmus.items()}
-            run = run_case(
-                case,
-                engine,
-                fmus,
-                sink=sink,
-                progress=progress,
-                base_dir=scenario.path.parent,
-                unzip_dirs=dirs,
-            )
-            write_case(run, out_dir)
-            runs.append(run)
-            if on_case is not None:
-                on_case(run)
+    # Each FMU is extracted once per process (see `extracted`), not once per case.
+    for case in cases:
+        fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
+        dirs = {name: extracted(path)[0] for name, path in fmus.items()} if fmus else None
+        run = run_case(
+            case,
+            engine,
+            fmus,
+            sink=sink,
+            progress=progress,
+            base_dir=scenario.path.parent,
+            unzip_dirs=dirs,
+        )
+        write_case(run, out_dir)
+        runs.append(run)
+        if on_case is not None:
+            on_case(run)
     return runs

@@ -36,6 +36,9 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     import sys
 
     if _EXIT_STATUS:
+        from orchestrator.runner import remove_extractions
+
+        remove_extractions()  # atexit does not run after os._exit
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_EXIT_STATUS[-1])

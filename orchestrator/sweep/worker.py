@@ -10,28 +10,20 @@ would map two more copies of them into the process per run.
 from __future__ import annotations
 
 import asyncio
-import atexit
 import os
-import shutil
 import socket
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from distributed import WorkerPlugin
-from fmpy import extract
 
 from orchestrator.observers import write_results_csv
-from orchestrator.runner import run_case, value_at
+from orchestrator.runner import extracted, run_case, value_at
 from orchestrator.scenario import Case
 
 #: Task keys of sweep runs start with this (the recycler counts only these).
 KEY_PREFIX = "dps-run-"
-
-#: (resolved FMU path, mtime in ns) → the folder it was extracted to, in this process.
-_EXTRACTED: dict[tuple[str, int], Path] = {}
-_SCRATCH: list[Path] = []
 
 
 @dataclass(frozen=True)
@@ -61,35 +53,6 @@ class Outcome:
     worker: str
     #: FMU extractions this task made: 0 once the process has both FMUs extracted.
     extractions: int
-
-
-def _scratch() -> Path:
-    """This process's folder for extracted FMUs: inside the dask worker's local directory
-    (which dask removes when the worker closes) or a temporary folder; removed at exit."""
-    if not _SCRATCH:
-        root = None
-        try:
-            from distributed import get_worker
-
-            root = get_worker().local_directory
-        except (ImportError, ValueError):
-            pass
-        folder = Path(tempfile.mkdtemp(prefix="dps_sweep_fmus_", dir=root))
-        atexit.register(shutil.rmtree, folder, True)
-        _SCRATCH.append(folder)
-    return _SCRATCH[0]
-
-
-def extracted(path: str | Path) -> tuple[Path, bool]:
-    """The folder `path` is extracted to in this process, and whether this call extracted it."""
-    p = Path(path).resolve()
-    key = (str(p), p.stat().st_mtime_ns)
-    folder = _EXTRACTED.get(key)
-    if folder is not None and folder.is_dir():
-        return folder, False
-    target = tempfile.mkdtemp(prefix=f"{p.stem}_", dir=_scratch())
-    folder = _EXTRACTED[key] = Path(extract(str(p), unzipdir=target))
-    return folder, True
 
 
 def warm_up(fmus: dict[str, str] | None) -> str:
