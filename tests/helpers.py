@@ -1,9 +1,12 @@
-"""Helpers shared by the tests: convergence orders and an independent scalar DDE solve."""
+"""Helpers shared by the tests: convergence orders, an independent scalar DDE solve, the CLI."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -42,3 +45,14 @@ def scalar_dde(
         k4 = rhs(t + dt, q[k] + dt * k3, k)
         q[k + 1] = q[k] + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return ts, q
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """Run `dps-cosim ARGS` (as python -m orchestrator.cli) in cwd and capture its output."""
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )

@@ -3,27 +3,16 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from fmpy.util import read_csv
+from helpers import cli
 
 from orchestrator.master import Execution, GaussSeidel
 from orchestrator.observers import ProgressBar
 from orchestrator.slaves import DirectAgents, DirectPlant
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
 
 
 def test_run_writes_results_summary_and_figures(tmp_path, paper_fmus):

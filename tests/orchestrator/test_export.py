@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import subprocess
 import sys
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
+from helpers import cli
 
 from orchestrator.export import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
 from orchestrator.scenario import load_scenario
@@ -153,16 +153,6 @@ def test_export_refuses_a_case_for_other_fmus(paper_fmus, tmp_path):
     with pytest.raises(ExportError, match="no parameter 'tau_max'"):
         export_case(extra, paper_fmus, tmp_path)
     assert list(tmp_path.iterdir()) == []
-
-
-def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
 
 
 def test_export_command_writes_the_default_folder(paper_fmus, tmp_path):
