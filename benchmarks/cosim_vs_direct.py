@@ -16,8 +16,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from orchestrator.runner import fmus_for, run_case
-from orchestrator.scenario import load_scenario
+from orchestrator.config.scenario import load_scenario
+from orchestrator.run.runner import fmus_for, run_case
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,8 +15,8 @@ import numpy as np
 
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore
-from orchestrator.build import BuildOptions, build_fmu
-from orchestrator.fmi import FmuInstance
+from orchestrator.fmu.build import BuildOptions, build_fmu
+from orchestrator.fmu.slave import FmuInstance
 
 H = 0.01
 SIZES = (200, 2000, 20000)

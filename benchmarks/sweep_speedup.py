@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from orchestrator.runner import fmus_for
+from orchestrator.run.runner import fmus_for
 from orchestrator.sweep import load_sweep, open_client, run_sweep
 from orchestrator.sweep.worker import Task, execute_run, extracted, warm_up
 
@@ -44,16 +44,13 @@ def main() -> None:
     )
     with tempfile.TemporaryDirectory(prefix="dps_sweep_bench_") as tmp:
         out = Path(tmp)
-        base_dir = str(sweep.scenario.path.parent)
 
         for p in fmus.values():  # the same once-per-process extraction as a worker's
             extracted(p)
         t0 = time.perf_counter()
         serial = [
             execute_run(
-                Task(
-                    s.run_id, s.case, "fmi", fmus, base_dir, str(out / "serial" / f"{s.run_id}.csv")
-                )
+                Task(s.run_id, s.case, "fmi", fmus, str(out / "serial" / f"{s.run_id}.csv"))
             )
             for s in sweep.samples
         ]

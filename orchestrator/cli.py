@@ -1,10 +1,16 @@
-"""The `dps-cosim` command line: build the FMUs, run scenarios, show the results."""
+"""The `dps-cosim` command line: build the FMUs, run scenarios, show the results.
+
+Errors are turned into exit codes in one place (`main`): a refused input (a scenario, sweep or
+export that does not validate, a bad option, a failed build) prints one line and exits 2; a run
+whose case failed exits 1.
+"""
 
 from __future__ import annotations
 
 import os
 import shutil
 import sys
+from enum import StrEnum
 from pathlib import Path
 
 import typer
@@ -12,10 +18,19 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from orchestrator.build import MODELS, BuildError, BuildOptions, build_fmu
-from orchestrator.fmi import LogRecord
+from orchestrator.config.sweep import COSTS
+from orchestrator.errors import UsageError
+from orchestrator.fmu.build import MODELS, BuildError, BuildOptions, build_fmu
+from orchestrator.fmu.slave import LogRecord
+from orchestrator.run.runner import Engine
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__)
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help=__doc__.split("\n\n")[0],
+    # Errors reach `main`, which turns each kind into its exit code (no tracebacks).
+    pretty_exceptions_enable=False,
+)
 # Wide enough for the summary table also when the output is a log file, not a terminal.
 console = Console(width=max(Console().width, 120))
 err_console = Console(stderr=True, width=max(Console().width, 120))
@@ -25,13 +40,12 @@ STATUS_STYLE = {1: "yellow", 2: "yellow", 3: "red", 4: "bold red"}
 STATUS_WORD = {0: "info", 1: "warning", 2: "discard", 3: "error", 4: "fatal"}
 
 
+Cost = StrEnum("Cost", {k: k for k in COSTS})  # type: ignore[misc]
+
+
 def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
-    try:
-        options = BuildOptions(n_agents=agents, profile_points=profile_points)
-        return {m: build_fmu(m, options, out, force=force) for m in MODELS}
-    except BuildError as exc:
-        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+    options = BuildOptions(n_agents=agents, profile_points=profile_points)
+    return {m: build_fmu(m, options, out, force=force) for m in MODELS}
 
 
 def _sink(verbose: bool):
@@ -92,56 +106,52 @@ def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     case: list[str] = typer.Option(None, "--case", help="case to run (repeat; default: all)"),
     out: Path = typer.Option(None, "--out", help="results folder (default results/<scenario>)"),
-    engine: str = typer.Option("fmi", "--engine", help="fmi (the FMUs through fmpy) or direct"),
+    engine: Engine = typer.Option(
+        Engine.fmi, "--engine", help="fmi (the FMUs through fmpy) or direct"
+    ),
     fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
     verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
     """Run a scenario's cases; write results.csv per case, summary.json/.md and figures."""
-    from orchestrator.runner import ENGINES, run_scenario
-    from orchestrator.scenario import ScenarioError, load_scenario
-    from orchestrator.summary import summary_dict, write_summary
+    from orchestrator.config.scenario import load_scenario
+    from orchestrator.report.summary import summary_dict, write_summary
+    from orchestrator.run.runner import run_scenario
 
-    if engine not in ENGINES:
-        err_console.print(f"[red]--engine {engine!r}:[/red] choose one of {', '.join(ENGINES)}")
-        raise typer.Exit(2)
-    try:
-        sc = load_scenario(scenario)
-        for name in case or []:
-            sc.case(name)
-    except ScenarioError as exc:
-        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+    sc = load_scenario(scenario)
+    for name in case or []:
+        sc.case(name)
     out_dir = out or Path("results") / sc.name
 
     def report(r) -> None:
         if r.ok:
-            console.print(f"[green]✓[/green] {r.case.name}: {r.wall_seconds:.1f} s")
+            console.print(f"[green]✓[/green] {escape(r.case.name)}: {r.wall_seconds:.1f} s")
         else:
             console.print(
-                f"[red]✗ {r.case.name} failed:[/red] {escape(str(r.error))}", highlight=False
+                f"[red]✗ {escape(r.case.name)} failed:[/red] {escape(str(r.error))}",
+                highlight=False,
             )
 
-    try:
-        runs = run_scenario(
-            sc, case or None, engine, out_dir, fmu_dir=fmus, sink=_sink(verbose), on_case=report
-        )
-    except BuildError as exc:
-        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
-    summary = summary_dict(sc.name, engine, runs)
+    runs = run_scenario(
+        sc, case or None, engine, out_dir, fmu_dir=fmus, sink=_sink(verbose), on_case=report
+    )
+    summary = summary_dict(sc.name, engine, runs, sc.report)
     write_summary(out_dir, summary)
     if figures:
-        from orchestrator.figures import draw_figures
+        from orchestrator.report.figures import draw_figures
 
         first = runs[0].case
         drawn = draw_figures(
-            out_dir, out_dir / "figures", l=first.plant["l"], eps=first.plant["eps"]
+            out_dir,
+            out_dir / "figures",
+            report=sc.report,
+            l=first.plant["l"],
+            eps=first.plant["eps"],
         )
-        console.print(f"figures: {len(drawn)} written to {out_dir / 'figures'}")
+        console.print(f"figures: {len(drawn)} written to {escape(str(out_dir / 'figures'))}")
     console.print(summary_table(summary))
     console.print(escape(summary["claims"]["verdict"]), highlight=False)
-    console.print(f"results: {out_dir} (full table in summary.md)")
+    console.print(f"results: {escape(str(out_dir))} (full table in summary.md)")
     if any(not r.ok for r in runs):
         raise typer.Exit(1)
 
@@ -155,8 +165,8 @@ def readme(
     """Copy a run's PNG figures next to the README and rewrite its results section."""
     import json
 
-    from orchestrator.observers import write_text_atomic
-    from orchestrator.summary import summary_markdown
+    from orchestrator.files import write_text
+    from orchestrator.report.readme import replace_block, results_block
 
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     images.mkdir(parents=True, exist_ok=True)
@@ -171,23 +181,37 @@ def readme(
         if images.is_relative_to(readme_path.parent)
         else images
     )
-    block = ["<!-- results:start (written by `dps-cosim readme`; do not edit) -->", ""]
-    block.append(f"Scenario `{summary['scenario']}`, engine `{summary['engine']}`:\n")
-    block.append(summary_markdown(summary))
-    for p in pngs:
-        block.append(f"![{p.stem}]({rel / p.name})\n")
-    if gif.is_file():
-        block.append(f"![agents moving over the field]({rel / gif.name})\n")
-    block.append("<!-- results:end -->")
-    text = readme_path.read_text(encoding="utf-8")
-    start = text.find("<!-- results:start")
-    end = text.find("<!-- results:end -->")
-    if start < 0 or end < 0:
-        err_console.print(f"[red]{readme_path} has no results markers[/red]")
-        raise typer.Exit(2)
-    new = text[:start] + "\n".join(block) + text[end + len("<!-- results:end -->") :]
-    write_text_atomic(readme_path, new)
-    console.print(f"updated {readme_path} and {len(pngs)} figures in {images}")
+    block = results_block(summary, pngs, gif if gif.is_file() else None, rel)
+    try:
+        text = replace_block(
+            readme_path.read_text(encoding="utf-8"), "results", block, "dps-cosim readme"
+        )
+    except ValueError as exc:
+        raise UsageError(f"{readme_path}: {exc}") from exc
+    write_text(readme_path, text)
+    console.print(
+        f"updated {escape(str(readme_path))} and {len(pngs)} figures in {escape(str(images))}"
+    )
+
+
+@app.command()
+def docs(
+    check: bool = typer.Option(False, "--check", help="only report READMEs that are not current"),
+    root: Path = typer.Option(Path("."), "--root", help="the project's folder"),
+) -> None:
+    """Rewrite the variable tables and connections in the READMEs from the models' tables."""
+    from orchestrator.files import write_text
+    from orchestrator.report.readme import render, stale
+
+    if check:
+        old = stale(root)
+        for p in old:
+            console.print(f"not current: {escape(str(p))} (run `dps-cosim docs`)")
+        raise typer.Exit(1 if old else 0)
+    for path, text in render(root).items():
+        if path.read_text(encoding="utf-8") != text:
+            write_text(path, text)
+            console.print(f"updated {escape(str(path))}")
 
 
 @app.command()
@@ -197,24 +221,20 @@ def analyze(
     out: Path = typer.Option(
         None, "--out", help="folder (default results/<scenario>/analysis/<case>)"
     ),
-    engine: str = typer.Option(
-        "direct", "--engine", help="engine for the trajectory: direct or fmi"
+    engine: Engine = typer.Option(
+        Engine.direct, "--engine", help="engine for the trajectory: direct or fmi"
     ),
     fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
     grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
 ) -> None:
     """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map."""
-    from orchestrator.analysis import analyze_case
-    from orchestrator.runner import fmus_for, run_case
-    from orchestrator.scenario import ScenarioError, load_scenario
+    from orchestrator.config.scenario import load_scenario
+    from orchestrator.report.analysis import analyze_case
+    from orchestrator.run.runner import fmus_for, run_case
 
-    try:
-        c = load_scenario(scenario).case(case)
-    except ScenarioError as exc:
-        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
-    paths = fmus_for(c, fmus) if engine == "fmi" else None
-    run = run_case(c, engine, paths, sink=_sink(False), progress=True, base_dir=scenario.parent)
+    c = load_scenario(scenario).case(case)
+    paths = fmus_for(c, fmus) if engine == Engine.fmi else None
+    run = run_case(c, engine, paths, sink=_sink(False), progress=True)
     if not run.ok:
         err_console.print(f"[red]the case failed:[/red] {escape(str(run.error))}")
         raise typer.Exit(1)
@@ -229,15 +249,16 @@ def analyze(
         console.print(
             f"best fixed placement: θ = ({b[0]:.3f}, {b[1]:.3f}), α = {decay['alpha_best']:.5f} 1/s"
         )
-    console.print(f"written: {out_dir / 'analysis.json'} and {len(report['figures'])} figures")
+    console.print(
+        f"written: {escape(str(out_dir / 'analysis.json'))} and {len(report['figures'])} figures"
+    )
 
 
 def _best_table(result, top: int = 5) -> Table:
     """The `top` runs of lowest cost, best first."""
     import math
 
-    from orchestrator.sweep import COSTS
-    from orchestrator.sweep.design import short_value
+    from orchestrator.config.sweep import short_value
 
     cost = result.cost
     ok = sorted(
@@ -277,8 +298,8 @@ def sweep(
     ),
     out: Path = typer.Option(None, "--out", help="results folder (default results/sweeps/<name>)"),
     resume: bool = typer.Option(False, "--resume", help="skip the runs whose manifest row is ok"),
-    cost: str = typer.Option(
-        None, "--cost", help="int_w2, int_u2 or w_norm_end (default: the file's, else int_w2)"
+    cost: Cost = typer.Option(
+        None, "--cost", help="the cost runs are ranked by (default: the file's, else int_w2)"
     ),
     fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
     recycle: int = typer.Option(
@@ -294,31 +315,22 @@ def sweep(
     """Run a parameter study: every sample of the design is one run on a dask worker."""
     import tomllib
 
-    from orchestrator.sweep import COSTS, SweepError, load_sweep, run_sweep
+    from orchestrator.sweep import load_sweep, run_sweep
     from orchestrator.sweep.run import describe
 
     extra = {}
     for item in set_ or []:
         key, eq, text = item.partition("=")
         if not eq or not key.strip():
-            err_console.print(f"[red]--set {escape(item)!r}:[/red] write PATH=VALUE")
-            raise typer.Exit(2)
+            raise UsageError(f"--set {item!r}: write PATH=VALUE")
         try:
             extra[key.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             extra[key.strip()] = text.strip()  # a bare word is a string: agents.law=fixed
 
-    if cost is not None and cost not in COSTS:
-        err_console.print(f"[red]--cost {escape(cost)!r}:[/red] choose one of {', '.join(COSTS)}")
-        raise typer.Exit(2)
     if workers is not None and workers < 1:
-        err_console.print(f"[red]--workers {workers}:[/red] at least one worker is needed")
-        raise typer.Exit(2)
-    try:
-        sw = load_sweep(sweep_file, extra)
-    except SweepError as exc:
-        err_console.print(f"[red]sweep refused:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+        raise UsageError(f"--workers {workers}: at least one worker is needed")
+    sw = load_sweep(sweep_file, extra)
     out_dir = out or Path("results") / "sweeps" / sw.name
     if (out_dir / "manifest.csv").is_file() and not resume:
         console.print(
@@ -348,17 +360,13 @@ def sweep(
             workers=workers,
             resume=resume,
             fmu_dir=fmus,
-            cost=cost,
+            cost=cost.value if cost is not None else None,
             recycle=recycle or None,
             console=console,
             on_run=report,
         )
-    except BuildError as exc:
-        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
     except (OSError, TimeoutError) as exc:
-        err_console.print(f"[red]no cluster:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+        raise ClusterError(str(exc)) from exc
     except KeyboardInterrupt:
         err_console.print(
             f"interrupted: {escape(str(out_dir / 'manifest.csv'))} keeps the finished runs; "
@@ -400,27 +408,15 @@ def export(
     fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
 ) -> None:
     """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim)."""
-    from orchestrator.export import ExportError, export_case
-    from orchestrator.runner import fmus_for
-    from orchestrator.scenario import ScenarioError, load_scenario
+    from orchestrator.config.scenario import load_scenario
+    from orchestrator.export.systems import export_case
+    from orchestrator.run.runner import fmus_for
 
-    try:
-        sc = load_scenario(scenario)
-        c = sc.case(case)
-    except ScenarioError as exc:
-        err_console.print(f"[red]scenario refused:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
-    try:
-        paths = fmus_for(c, fmus)
-    except BuildError as exc:
-        err_console.print(f"[red]build failed:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+    sc = load_scenario(scenario)
+    c = sc.case(case)
+    paths = fmus_for(c, fmus)
     out_dir = out or Path("results") / sc.name / "export" / case
-    try:
-        written = export_case(c, paths, out_dir)
-    except ExportError as exc:
-        err_console.print(f"[red]export refused:[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from exc
+    written = export_case(c, paths, out_dir)
     m = c.master
     console.print(f"SSP: {escape(str(written.ssp))}", highlight=False)
     console.print(f"OSP: {escape(str(written.osp))} (with both FMUs beside it)", highlight=False)
@@ -434,8 +430,27 @@ def export(
     )
 
 
+class ClusterError(UsageError):
+    """No dask cluster could be reached or started."""
+
+    label = "no cluster"
+
+
+def _label(exc: BaseException) -> str:
+    """The words before an error's message: 'scenario refused', 'build failed', …"""
+    label = getattr(type(exc), "label", None)
+    if label:
+        return str(label)
+    return "build failed" if isinstance(exc, BuildError) else "refused"
+
+
+#: The errors main() reports in one line, and their exit code.
+REFUSALS: tuple[type[BaseException], ...] = (UsageError, BuildError)
+
+
 def main() -> None:
-    """Entry point of the console script.
+    """Entry point of the console script: runs the command and turns each kind of error into
+    its exit code, in this one place (a refused input → 2 with one line on stderr).
 
     The process leaves with os._exit once the command has finished and flushed: in a Python
     host, the exit-time teardown of pythonfmu's libraries has been seen to abort the process
@@ -448,7 +463,10 @@ def main() -> None:
         code = 0
     except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    from orchestrator.runner import remove_extractions
+    except REFUSALS as exc:
+        err_console.print(f"[red]{escape(_label(exc))}:[/red] {escape(str(exc))}", highlight=False)
+        code = 2
+    from orchestrator.fmu.extract import remove_extractions
 
     remove_extractions()
     sys.stdout.flush()

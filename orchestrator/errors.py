@@ -1,6 +1,17 @@
-"""Errors of a co-simulation run."""
+"""Errors of the orchestrator, by what the user can do about them.
+
+The command line maps them to exit codes in one place (orchestrator/cli.py): a `UsageError`
+(a refused file, option or value: fix the input) exits 2, a `CoSimError` (a run stopped) 1.
+"""
 
 from __future__ import annotations
+
+
+class UsageError(ValueError):
+    """The user's input is refused: a file, an option or a value; the message says which."""
+
+    #: the words the command line prints before the message
+    label = "refused"
 
 
 class CoSimError(RuntimeError):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.build import MODELS, BuildOptions, build_fmu
+from orchestrator.fmu.build import MODELS, BuildOptions, build_fmu
 
 
 @pytest.fixture(scope="session")
@@ -36,7 +36,7 @@ def pytest_unconfigure(config: pytest.Config) -> None:
     import sys
 
     if _EXIT_STATUS:
-        from orchestrator.runner import remove_extractions
+        from orchestrator.fmu.extract import remove_extractions
 
         remove_extractions()  # atexit does not run after os._exit
         sys.stdout.flush()

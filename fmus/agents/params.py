@@ -1,67 +1,100 @@
-"""The agents' FMU parameters (n-dependent) and their translation into an AgentsConfig."""
+"""The agents' parameters (specs with their bounds, n-dependent arrays) and the one builder of
+their AgentsConfig."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from typing import Any
 
-from fmus.agents.config import AgentsConfig, paper_gamma
+from fmus.agents.config import LAWS, AgentsConfig, paper_gamma
+from fmus.common import names
 from fmus.common.paper import paper_positions
 from fmus.common.params import ParamSpec
 
 _D = AgentsConfig()
 
-#: Per-agent parameters, registered as name[i], i = 1..n: (name, default, description).
-PER_AGENT = (
-    ("m", _D.m[0], "mass m_{i} [kg], > 0", "kg"),
-    ("k", _D.k[0], "spring k_{i} [N/m], >= 0", "N/m"),
-    ("d", _D.d[0], "damping d_{i} [N s/m], >= 0", "N.s/m"),
-    ("r", _D.r[0], "non-interacting gain r_{i} (corollary laws), > 0", ""),
-    ("theta0", None, "initial position of agent {i} [m], in [eps, l - eps]", "m"),
-    ("theta_dot0", 0.0, "initial velocity of agent {i} [m/s]", "m/s"),
-)
-
-
-def agents_parameters(n: int) -> tuple[ParamSpec, ...]:
-    """The agents FMU's parameter table for n agents (per-agent names expanded as name[i])."""
-    specs = [
-        ParamSpec(
-            "law",
-            _D.law,
-            "guidance law: 'theorem1', 'theorem1_as_printed', 'corollary1', "
-            "'corollary1_as_printed', 'fixed', 'off'",
-        ),
-        ParamSpec("p", _D.p, "guidance gain p, > 0"),
-        ParamSpec("eps", _D.eps, "box half-width eps [m]; must equal the plant's", "m"),
-        ParamSpec("l", _D.l, "domain length l [m]; agents stay in [eps, l - eps]", "m"),
-        ParamSpec("R", _D.R, "neighbour radius R [m], > 0 (INF: everyone is a neighbour)", "m"),
-        ParamSpec("v_max", _D.v_max, "speed limit [m/s], > 0 (INF: none)", "m/s"),
-        ParamSpec("f_max", _D.f_max, "force limit [N], > 0 (INF: none)", "N"),
-        ParamSpec("dt_max", _D.dt_max, "largest RK4 substep [s], > 0", "s"),
-    ]
-    theta0 = paper_positions(n)
-    for i in range(n):
-        for name, default, text, unit in PER_AGENT:
-            value = theta0[i] if name == "theta0" else default
-            specs.append(ParamSpec(f"{name}[{i + 1}]", value, text.format(i=i + 1), unit))
-    gamma = paper_gamma(n)
-    for i in range(n):
-        for j in range(n):
-            specs.append(
-                ParamSpec(
-                    f"Gamma[{i + 1},{j + 1}]",
-                    gamma[i][j],
-                    f"feedback gain r_{i + 1}{j + 1}; Gamma symmetric positive definite",
-                )
-            )
-    return tuple(specs)
+AGENTS_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "law",
+        _D.law,
+        "guidance law: 'theorem1', 'theorem1_as_printed', 'corollary1', "
+        "'corollary1_as_printed', 'fixed', 'off'",
+        choices=LAWS,
+        doc="guidance law (the table above)",
+    ),
+    ParamSpec(
+        "p", _D.p, "guidance gain p, > 0", meaning="the guidance gain p", gt=0.0,
+        doc="guidance gain",
+    ),
+    ParamSpec(
+        "eps", _D.eps, "box half-width eps [m]; must equal the plant's", "m",
+        "the box half-width ε", gt=0.0, rule="2ε < l",
+        doc="box half-width; must equal the plant's `eps`",
+    ),
+    ParamSpec(
+        "l", _D.l, "domain length l [m]; agents stay in [eps, l - eps]", "m",
+        "the domain length l", gt=0.0, doc="domain length (the walls are ε and l − ε)",
+    ),
+    ParamSpec(
+        "R", _D.R, "neighbour radius R [m], > 0 (INF: everyone is a neighbour)", "m",
+        "the neighbour radius", gt=0.0, allow_inf=True, doc="neighbour radius",
+    ),
+    ParamSpec(
+        "v_max", _D.v_max, "speed limit [m/s], > 0 (INF: none)", "m/s", "a limit", gt=0.0,
+        allow_inf=True, doc="speed limit",
+    ),
+    ParamSpec(
+        "f_max", _D.f_max, "force limit [N], > 0 (INF: none)", "N", "a limit", gt=0.0,
+        allow_inf=True, doc="force limit",
+    ),
+    ParamSpec(
+        "dt_max", _D.dt_max, "largest RK4 substep [s], > 0", "s",
+        "the largest internal step dt_max", gt=0.0, doc="largest RK4 substep",
+    ),
+    ParamSpec(
+        "m", _D.m[0], "mass m_{i} [kg], > 0", "kg", "the mass m_i", shape=("n",), gt=0.0,
+        doc="mass m_i",
+    ),
+    ParamSpec(
+        "k", _D.k[0], "spring k_{i} [N/m], >= 0", "N/m", "the spring k_i", shape=("n",), ge=0.0,
+        doc="spring k_i (towards θ = 0)",
+    ),
+    ParamSpec(
+        "d", _D.d[0], "damping d_{i} [N s/m], >= 0", "N.s/m", "the damping d_i", shape=("n",),
+        ge=0.0, doc="damping d_i",
+    ),
+    ParamSpec(
+        "r", _D.r[0], "non-interacting gain r_{i} (corollary laws), > 0", "", "the gain r_i",
+        shape=("n",), gt=0.0, doc="non-interacting gain r_i (`corollary1*`)",
+    ),
+    ParamSpec(
+        "theta0", lambda sizes: list(paper_positions(sizes["n"])),
+        "initial position of agent {i} [m], in [eps, l - eps]", "m",
+        "the initial position θ0_i", shape=("n",), rule="in [ε, l − ε]",
+        doc="initial position",
+    ),
+    ParamSpec(
+        "theta_dot0", 0.0, "initial velocity of agent {i} [m/s]", "m/s",
+        "the initial velocity θ'0_i", shape=("n",), doc="initial velocity (mobile laws)",
+    ),
+    ParamSpec(
+        "Gamma", lambda sizes: [list(r) for r in paper_gamma(sizes["n"])],
+        "feedback gain r_{i}{j}; Gamma symmetric positive definite", "",
+        "the feedback gain r_ij", shape=("n", "n"), rule="symmetric positive definite",
+        doc="feedback gains r_ij",
+    ),
+)  # fmt: skip
 
 
 def agents_config(q: Mapping[str, Any], n: int) -> AgentsConfig:
-    """AgentsConfig from a full parameter mapping for n agents."""
+    """The AgentsConfig of a full parameter mapping (FMI names) for n agents; every element is
+    checked against its spec first. The one place an AgentsConfig is built."""
+    for spec in AGENTS_PARAMETERS:
+        for name in names.elements(spec.name, tuple(n for _ in spec.shape)):
+            spec.check(q[name], name)
 
     def per_agent(name: str) -> tuple[float, ...]:
-        return tuple(q[f"{name}[{i + 1}]"] for i in range(n))
+        return tuple(q[e] for e in names.indexed(name, n))
 
     return AgentsConfig(
         n_agents=n,
@@ -73,7 +106,9 @@ def agents_config(q: Mapping[str, Any], n: int) -> AgentsConfig:
         eps=q["eps"],
         l=q["l"],
         R=q["R"],
-        gamma=tuple(tuple(q[f"Gamma[{i + 1},{j + 1}]"] for j in range(n)) for i in range(n)),
+        gamma=tuple(
+            tuple(q[names.element("Gamma", (i + 1, j + 1))] for j in range(n)) for i in range(n)
+        ),
         r=per_agent("r"),
         theta0=per_agent("theta0"),
         theta_dot0=per_agent("theta_dot0"),

@@ -1,4 +1,9 @@
-"""FMI glue shared by the FMUs: a pythonfmu slave whose entry points never raise.
+"""The FMI glue shared by the FMUs: one pythonfmu slave class driven by a model's variable table.
+
+A model script only names its model (fmus/<model>/dps_<model>_fmu.py). `TableSlave` registers
+one pythonfmu variable per element of the model's table, in value-reference order, answers
+every get and set on whole blocks through the model (fmus/common/model.py), and writes the
+table's units and direct dependencies into the modelDescription. It has no numerics.
 
 pythonfmu turns any Python exception into fmi2Fatal. Here every entry point catches its
 failures, logs them with status fmi2Error and returns normally; the project's C gateway (the
@@ -8,21 +13,21 @@ sees fmi2Error with a readable message, and the instance stays usable for fmi2Re
 
 from __future__ import annotations
 
-import io
 import json
 import traceback
-from abc import abstractmethod
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Integer, Real, String
+from pythonfmu.variables import Boolean, Integer, Real, String
 
 from fmus.common.errors import ConfigError, InputError
+from fmus.common.model import INPUT_MODE, Layout, Model
+from fmus.common.state import FmuStateError, state_from_bytes, state_to_bytes
 
 #: Written into every FMU's resources by the build: the sizes fixed at build time.
 BUILD_FILE = "dps_build.json"
@@ -42,16 +47,55 @@ UNITS: dict[str, dict[str, int]] = {
     "N.s/m": {"kg": 1, "s": -1},
 }
 
-#: The internal variable at value reference 0 that switches fmi2SetReal to input derivatives.
-INPUT_MODE = "dps_input_mode"
+_KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUSALITY = {c.name: c for c in Fmi2Causality}
+_VARIABILITY = {v.name: v for v in Fmi2Variability}
 
 
-class FmuStateError(ValueError):
-    """A serialized FMU state cannot be read back."""
+#: pythonfmu 0.7.0's binary executes the model script again at every fmi2Instantiate, in the
+#: module's globals, and then Py_DECREFs those globals although PyModule_GetDict lent them
+#: (src/pythonfmu/PySlaveInstance.cpp, findClass). Each script therefore appends its globals
+#: here every time it runs, giving back the reference the binary takes away; otherwise the
+#: module's dict is freed after a few instantiations and the host crashes. (The project's own
+#: gateway, which replaces that binary, does not need it.)
+SCRIPT_GLOBALS: list[dict[str, Any]] = []
 
 
-class GuardedSlave(Fmi2Slave):
-    """A pythonfmu slave that reports failures as logged fmi2Error instead of raising."""
+def build_sizes(resources: str | None) -> dict[str, int]:
+    """The sizes the build wrote into resources/dps_build.json ({"n": …, "K": …})."""
+    path = Path(resources or ".") / BUILD_FILE
+    with path.open(encoding="utf-8") as fh:
+        info = json.load(fh)
+    return {"n": int(info["n"]), "K": int(info["K"])}
+
+
+def register_table(slave: Fmi2Slave, layout: Layout) -> None:
+    """Register every element of the layout with pythonfmu, in value-reference order."""
+    for e in layout.elements:
+        var = e.var
+        causality = "local" if var.causality == "local" else var.causality
+        if var.causality == "output":
+            initial = Fmi2Initial.calculated
+        else:
+            initial = Fmi2Initial.exact if var.causality in ("parameter", "local") else None
+        slave.register_variable(
+            _KINDS[var.type](
+                e.name,
+                causality=_CAUSALITY[causality],
+                variability=_VARIABILITY[var.variability],
+                initial=initial,
+                description=var.element_description(e.index),
+            )
+        )
+        # pythonfmu numbers variables in registration order: it must be the table's.
+        assert slave.vars[e.vr].name == e.name
+
+
+class TableSlave(Fmi2Slave):
+    """A pythonfmu slave for the model class `model_class`; failures are logged, never raised."""
+
+    model_class: ClassVar[type[Model]]
+    author = "dps-cosim"
 
     def __init__(
         self,
@@ -61,158 +105,38 @@ class GuardedSlave(Fmi2Slave):
         logger: object = None,
     ) -> None:
         super().__init__(instance_name=instance_name, resources=resources, visible=visible)
-        self.start_time = 0.0
+        self.description = self.model_class.summary
         self.error: str | None = None
-        self.initialized = False
-        self._dependencies: dict[str, list[str]] = {}
-        self._units: dict[str, str] = {}
-        self._rate_arrays: list[np.ndarray] = []
-        # Value reference 0, by registering it first: the C gateway sets it to 1 around
-        # fmi2SetReal to carry fmi2SetRealInputDerivatives (first time derivatives of inputs).
-        self.input_mode = 0
-        self.register_variable(
-            Integer(
-                INPUT_MODE,
-                causality=Fmi2Causality.local,
-                variability=Fmi2Variability.discrete,
-                initial=Fmi2Initial.exact,
-                description="internal: 1 while the gateway sets input derivatives",
-                getter=lambda: self.input_mode,
-                setter=self._set_input_mode,
-            )
-        )
-
-    # -- build-time information ---------------------------------------------------------------
-    def build_info(self) -> dict[str, int]:
-        """The sizes written by the build into resources/dps_build.json."""
-        path = Path(self.resources or ".") / BUILD_FILE
-        with path.open(encoding="utf-8") as fh:
-            return json.load(fh)
-
-    # -- variable registration ----------------------------------------------------------------
-    def parameter(
-        self, name: str, value: float | int | str, description: str, unit: str = ""
-    ) -> None:
-        """Register a fixed parameter held in self.params[name]."""
-        self._units[name] = unit
-        kind = String if isinstance(value, str) else Integer if isinstance(value, int) else Real
-        self.params[name] = value
-        self.register_variable(
-            kind(
-                name,
-                causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.fixed,
-                initial=Fmi2Initial.exact,
-                description=description,
-                getter=lambda: self.params[name],
-                setter=lambda v: self._set_param(name, v),
-            )
-        )
-
-    def _set_param(self, name: str, value: Any) -> None:
-        if self.initialized:
-            raise ConfigError(name, "is a fixed parameter and cannot change after initialisation")
-        self.params[name] = value
-        self.on_parameter_change()
-
-    def array_input(
-        self,
-        name: str,
-        values: np.ndarray,
-        description: str,
-        on_set: Callable[[], None],
-        rates: np.ndarray | None = None,
-        unit: str = "",
-    ) -> None:
-        """Register values[i] as the continuous Real input `name[i+1]`.
-
-        With `rates`, fmi2SetRealInputDerivatives sets rates[i] = d/dt name[i+1] for the next
-        step (reset to 0 after it); without, it is refused.
-        """
-        if rates is not None:
-            self._rate_arrays.append(rates)
-        for i in range(values.size):
-            self._units[f"{name}[{i + 1}]"] = unit
-            self.register_variable(
-                Real(
-                    f"{name}[{i + 1}]",
-                    causality=Fmi2Causality.input,
-                    variability=Fmi2Variability.continuous,
-                    description=f"{description} (agent {i + 1})",
-                    getter=lambda i=i: values[i],
-                    setter=lambda v, i=i: self._set_input(name, values, rates, i, v, on_set),
-                )
-            )
-
-    def _set_input_mode(self, value: int) -> None:
-        self.input_mode = int(value)
-
-    def _set_input(
-        self,
-        name: str,
-        values: np.ndarray,
-        rates: np.ndarray | None,
-        i: int,
-        v: float,
-        on_set: Callable[[], None],
-    ) -> None:
-        if self.input_mode == 1:
-            if rates is None:
-                raise InputError(
-                    f"{name}[{i + 1}]", "cannot be interpolated: no input derivative is accepted"
-                )
-            rates[i] = v
-        else:
-            values[i] = v
-        on_set()
-
-    def output(
-        self,
-        name: str,
-        getter: Callable[[], float],
-        description: str,
-        depends_on: list[str],
-        unit: str = "",
-    ) -> None:
-        """Register a continuous Real output that depends directly on the inputs `depends_on`."""
-        self._units[name] = unit
-        self.register_variable(
-            Real(
-                name,
-                causality=Fmi2Causality.output,
-                variability=Fmi2Variability.continuous,
-                initial=Fmi2Initial.calculated,
-                description=description,
-                getter=getter,
-            )
-        )
-        self._dependencies[name] = depends_on
+        self.model = self.model_class(build_sizes(resources), Path(resources or "."))
+        register_table(self, self.model.layout)
+        self._mode_vr = np.array([self.model.layout.by_name[INPUT_MODE].vr])
 
     # -- model description --------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
-        """pythonfmu's description, with the outputs' direct dependencies and InitialUnknowns."""
+        """pythonfmu's description, with the units, the outputs' direct dependencies and
+        InitialUnknowns."""
         root = super().to_xml(model_options or {})
+        layout = self.model.layout
         self._add_units(root)
         # xs:double spells infinity INF; pythonfmu writes Python's "inf".
         for real in root.iter("Real"):
             start = real.get("start")
             if start in ("inf", "-inf"):
                 real.set("start", start.upper())
-        index = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
         structure = root.find("ModelStructure")
         for child in list(structure):
             structure.remove(child)
         outputs = SubElement(structure, "Outputs")
         initial = Element("InitialUnknowns")
-        for v in self.vars.values():
-            if v.causality != Fmi2Causality.output:
+        for e in layout.elements:
+            if e.var.causality != "output":
                 continue
-            deps = " ".join(str(index[d]) for d in self._dependencies.get(v.name, []))
-            attrib = {"index": str(index[v.name]), "dependencies": deps}
+            deps = " ".join(str(layout.by_name[d].vr + 1) for d in layout.dependencies(e))
+            attrib = {"index": str(e.vr + 1), "dependencies": deps}
             if deps:
                 attrib["dependenciesKind"] = " ".join("dependent" for _ in deps.split())
             SubElement(outputs, "Unknown", attrib)
-            SubElement(initial, "Unknown", {"index": str(index[v.name])})
+            SubElement(initial, "Unknown", {"index": str(e.vr + 1)})
         if len(initial):
             structure.append(initial)
         return root
@@ -221,7 +145,7 @@ class GuardedSlave(Fmi2Slave):
         """UnitDefinitions (SI base-unit exponents) and the unit of each Real that has one."""
         used = set()
         for sv in root.find("ModelVariables"):
-            unit = self._units.get(sv.get("name"), "")
+            unit = self.model.layout.by_name[sv.get("name")].var.unit
             real = sv.find("Real")
             if unit and real is not None:
                 real.set("unit", unit)
@@ -244,9 +168,10 @@ class GuardedSlave(Fmi2Slave):
         self.error = message
         self.log(message, Fmi2Status.error)
 
-    def warn(self, message: str) -> None:
-        """Log `message` at fmi2Warning."""
-        self.log(message, Fmi2Status.warning)
+    def _flush_warnings(self) -> None:
+        for msg in self.model.warnings:
+            self.log(f"{self.instance_name}: {msg}", Fmi2Status.warning)
+        self.model.warnings.clear()
 
     def _guard(self, where: str, fn: Callable[[], Any], default: Any = None) -> Any:
         try:
@@ -256,19 +181,17 @@ class GuardedSlave(Fmi2Slave):
         except Exception as exc:  # a bug must reach the user, not kill the host
             tb = traceback.format_exc(limit=6)
             self.fail(f"{self.instance_name}: {where}: internal {type(exc).__name__}: {exc}\n{tb}")
+        finally:
+            self._flush_warnings()
         return default
 
     def setup_experiment(
         self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
     ) -> None:
-        self.start_time = float(start_time)
+        self._guard("fmi2SetupExperiment", lambda: self.model.setup(start_time))
 
     def exit_initialization_mode(self) -> None:
-        self._guard("fmi2ExitInitializationMode", self._exit_init)
-
-    def _exit_init(self) -> None:
-        self.model_initialize()
-        self.initialized = True
+        self._guard("fmi2ExitInitializationMode", self.model.initialize)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self.error is not None:
@@ -277,45 +200,73 @@ class GuardedSlave(Fmi2Slave):
                 f"({self.error.splitlines()[0]}); reset or free it"
             )
             return False
-        if not self.initialized:
+        if not self.model.initialized:
             self.fail(f"{self.instance_name}: fmi2DoStep before fmi2ExitInitializationMode")
             return False
-        ok = self._guard("fmi2DoStep", lambda: self.model_step(current_time, step_size), False)
-        for rates in self._rate_arrays:  # FMI: input derivatives hold for one step
-            rates[:] = 0.0
-        return bool(ok)
+
+        def run() -> bool:
+            self.model.step(current_time, step_size)
+            return True
+
+        return bool(self._guard("fmi2DoStep", run, False))
+
+    @property
+    def _input_mode(self) -> bool:
+        return bool(self.model.get_integer(self._mode_vr)[0])
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        self._guard("fmi2SetReal", lambda: Fmi2Slave.set_real(self, vrs, values))
+        if self._input_mode:
+            self.set_real_input_derivatives(vrs, [1] * len(vrs), values)
+        else:
+            self._guard("fmi2SetReal", lambda: self.model.set_real(vrs, values))
+
+    def set_real_input_derivatives(
+        self, vrs: list[int], orders: list[int], values: list[float]
+    ) -> None:
+        """fmi2SetRealInputDerivatives (first derivatives only)."""
+
+        def run() -> None:
+            bad = [o for o in orders if o != 1]
+            if bad:
+                raise InputError("order", f"= {bad[0]}: only first derivatives are accepted")
+            self.model.set_real_input_derivatives(vrs, values)
+
+        self._guard("fmi2SetRealInputDerivatives", run)
 
     def set_integer(self, vrs: list[int], values: list[int]) -> None:
-        self._guard("fmi2SetInteger", lambda: Fmi2Slave.set_integer(self, vrs, values))
+        self._guard("fmi2SetInteger", lambda: self.model.set_integer(vrs, values))
+
+    def set_boolean(self, vrs: list[int], values: list[bool]) -> None:
+        self._guard("fmi2SetBoolean", lambda: self.model.set_boolean(vrs, values))
 
     def set_string(self, vrs: list[int], values: list[str]) -> None:
-        self._guard("fmi2SetString", lambda: Fmi2Slave.set_string(self, vrs, values))
+        self._guard("fmi2SetString", lambda: self.model.set_string(vrs, values))
 
     def get_real(self, vrs: list[int]) -> list[float]:
         nan = [float("nan")] * len(vrs)
-        return self._guard("fmi2GetReal", lambda: Fmi2Slave.get_real(self, vrs), nan)
+        return self._guard("fmi2GetReal", lambda: self.model.get_real(vrs).tolist(), nan)
 
     def get_integer(self, vrs: list[int]) -> list[int]:
         return self._guard(
-            "fmi2GetInteger", lambda: Fmi2Slave.get_integer(self, vrs), [0] * len(vrs)
+            "fmi2GetInteger", lambda: self.model.get_integer(vrs).tolist(), [0] * len(vrs)
+        )
+
+    def get_boolean(self, vrs: list[int]) -> list[bool]:
+        return self._guard(
+            "fmi2GetBoolean", lambda: self.model.get_boolean(vrs).tolist(), [False] * len(vrs)
         )
 
     def get_string(self, vrs: list[int]) -> list[str]:
-        return self._guard(
-            "fmi2GetString", lambda: Fmi2Slave.get_string(self, vrs), [""] * len(vrs)
-        )
+        return self._guard("fmi2GetString", lambda: self.model.get_string(vrs), [""] * len(vrs))
 
     def _get_fmu_state(self) -> dict[str, Any]:
-        return self._guard("fmi2GetFMUstate", self.model_get_state, {})
+        return self._guard("fmi2GetFMUstate", self.model.get_state, {})
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         if "error" in state:
             self.fail(f"{self.instance_name}: fmi2SetFMUstate: {state['error']}")
             return
-        self._guard("fmi2SetFMUstate", lambda: self.model_set_state(state))
+        self._guard("fmi2SetFMUstate", lambda: self.model.set_state(state))
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
@@ -328,86 +279,3 @@ class GuardedSlave(Fmi2Slave):
             return state_from_bytes(state)
         except FmuStateError as exc:
             return {"error": str(exc)}
-
-    # -- FMU state: parameters, the registered arrays and the core's snapshot ---------------------
-    params: dict[str, Any]
-    core: Any
-    #: Names of the numpy array attributes (inputs) that belong to the FMU state.
-    state_arrays: tuple[str, ...] = ()
-
-    def model_get_state(self) -> dict[str, Any]:
-        """The whole state as JSON-able scalars plus numpy arrays."""
-        snap = self.core.snapshot() if self.core is not None else {}
-        return {
-            "meta": {
-                "params": dict(self.params),
-                "start_time": self.start_time,
-                "initialized": self.initialized,
-                "has_core": self.core is not None,
-                **self.extra_state(),
-            },
-            "arrays": {
-                **{name: getattr(self, name).copy() for name in self.state_arrays},
-                **{f"core_{k}": v for k, v in snap.items()},
-            },
-        }
-
-    def model_set_state(self, state: dict[str, Any]) -> None:
-        """Return to a state made by model_get_state, rebuilding the core from its parameters."""
-        meta, arrays = state["meta"], state["arrays"]
-        self.params.update(meta["params"])
-        self.start_time = float(meta["start_time"])
-        self.initialized = bool(meta["initialized"])
-        for name in self.state_arrays:
-            getattr(self, name)[:] = arrays[name]
-        self.core = None
-        if meta["has_core"]:
-            self.core = self.make_core()
-            prefix = "core_"
-            self.core.restore(
-                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
-            )
-        self.after_restore(meta)
-
-    def extra_state(self) -> dict[str, Any]:
-        """Model-specific JSON-able flags to keep in the state."""
-        return {}
-
-    def after_restore(self, meta: dict[str, Any]) -> None:
-        """Model-specific work after a state was restored."""
-
-    # -- what each model provides -----------------------------------------------------------------
-    def on_parameter_change(self) -> None:
-        """Called after any parameter is set (before initialisation)."""
-
-    @abstractmethod
-    def make_core(self) -> Any:
-        """Validate the parameters and build a fresh numerics core."""
-
-    @abstractmethod
-    def model_initialize(self) -> None:
-        """Build the core at fmi2ExitInitializationMode."""
-
-    @abstractmethod
-    def model_step(self, t: float, h: float) -> bool:
-        """Advance the core from t to t + h once."""
-
-
-def state_to_bytes(state: dict[str, Any]) -> bytes:
-    """Serialize {"meta": JSON-able, "arrays": {name: ndarray}} losslessly (npz, no pickle)."""
-    buf = io.BytesIO()
-    arrays = {f"a_{k}": np.asarray(v) for k, v in state.get("arrays", {}).items()}
-    meta = np.frombuffer(json.dumps(state.get("meta", {})).encode("utf-8"), dtype=np.uint8)
-    np.savez(buf, __meta__=meta, **arrays)
-    return buf.getvalue()
-
-
-def state_from_bytes(data: bytes) -> dict[str, Any]:
-    """Inverse of state_to_bytes; raises FmuStateError on anything it cannot read."""
-    try:
-        with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as npz:
-            meta = json.loads(npz["__meta__"].tobytes().decode("utf-8"))
-            arrays = {k[2:]: npz[k] for k in npz.files if k.startswith("a_")}
-    except (ValueError, OSError, KeyError, UnicodeDecodeError) as exc:
-        raise FmuStateError(f"the serialized FMU state is unreadable: {exc}") from exc
-    return {"meta": meta, "arrays": arrays}

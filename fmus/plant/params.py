@@ -1,4 +1,4 @@
-"""The plant's FMU parameters and their translation into a validated PlantConfig."""
+"""The plant's parameters (specs with their bounds) and the one builder of its PlantConfig."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from fmus.common.errors import ConfigError, require_one_of
+from fmus.common.errors import ConfigError
 from fmus.common.params import ParamSpec
-from fmus.plant.config import PlantConfig
+from fmus.plant.config import MAX_CELLS, SENSOR_MODELS, PlantConfig
 from fmus.plant.delay import (
     DELAY_KINDS,
     ConstantDelay,
@@ -29,43 +29,99 @@ from fmus.plant.history import (
 _D = PlantConfig()
 
 PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("l", _D.l, "domain length l [m], > 0", "m"),
-    ParamSpec("a1", _D.a1, "diffusion coefficient a1 [m2/s], > 0", "m2/s"),
-    ParamSpec("a2", _D.a2, "reaction coefficient a2 [1/s]", "1/s"),
-    ParamSpec("a3", _D.a3, "delayed reaction coefficient a3 [1/s]", "1/s"),
-    ParamSpec("eps", _D.eps, "box half-width eps [m], 0 < 2 eps < l", "m"),
+    ParamSpec(
+        "l", _D.l, "domain length l [m], > 0", "m", "the domain length l", gt=0.0,
+        doc="domain length",
+    ),
+    ParamSpec(
+        "a1", _D.a1, "diffusion coefficient a1 [m2/s], > 0", "m2/s",
+        "the diffusion coefficient a1", gt=0.0, doc="diffusion coefficient",
+    ),
+    ParamSpec(
+        "a2", _D.a2, "reaction coefficient a2 [1/s]", "1/s", "the reaction coefficient a2",
+        doc="reaction coefficient",
+    ),
+    ParamSpec(
+        "a3", _D.a3, "delayed reaction coefficient a3 [1/s]", "1/s",
+        "the delayed reaction coefficient a3", doc="delayed reaction coefficient",
+    ),
+    ParamSpec(
+        "eps", _D.eps, "box half-width eps [m], 0 < 2 eps < l", "m", "the box half-width ε",
+        gt=0.0, rule="2ε < l", doc="box half-width ε",
+    ),
     ParamSpec(
         "delay_profile",
         "constant",
         "tau(t): 'constant' (tau), 'sine' (tau + tau_amp sin(tau_omega t + tau_phase)), "
         "'table' (tau_table)",
+        choices=DELAY_KINDS,
+        doc="form of τ(t)",
     ),
-    ParamSpec("tau", 2.0, "delay tau [s] (the mean tau0 for 'sine'), >= 0", "s"),
-    ParamSpec("tau_amp", 0.0, "sine delay amplitude [s], |tau_amp| <= tau", "s"),
     ParamSpec(
-        "tau_omega", 1.0, "sine delay angular frequency [rad/s], |tau_amp tau_omega| < 1", "rad/s"
+        "tau", 2.0, "delay tau [s] (the mean tau0 for 'sine'), >= 0", "s", "the delay τ", ge=0.0,
+        doc="τ, or the mean τ0 of `sine`",
     ),
-    ParamSpec("tau_phase", 0.0, "sine delay phase [rad]", "rad"),
-    ParamSpec("tau_table", "0:2", "table delay 't:tau, t:tau, ...' [s:s], tau >= 0, slopes < 1"),
-    ParamSpec("history", "paper", "phi(t,x) on [-tau_max, 0]: 'paper', 'zero', 'mode', 'table'"),
-    ParamSpec("history_amp", 1.0, "mode history amplitude A"),
     ParamSpec(
-        "history_lambda", 0.0, "mode history rate lambda [1/s]: A e^(lambda t) sin(k pi x/l)", "1/s"
+        "tau_amp", 0.0, "sine delay amplitude [s], |tau_amp| <= tau", "s",
+        "the sine delay amplitude", rule="\\|A\\| ≤ τ0", doc="`sine`: τ = τ0 + A sin(ωt + φ)",
     ),
-    ParamSpec("history_k", 1, "mode history mode number k >= 1"),
     ParamSpec(
-        "history_table", "", "CSV 't, x1, x2, ...' for the 'table' history (relative to resources)"
+        "tau_omega", 1.0, "sine delay angular frequency [rad/s], |tau_amp tau_omega| < 1",
+        "rad/s", "the sine delay frequency", rule="\\|Aω\\| < 1", doc="`sine`: ω",
     ),
-    ParamSpec("n_cells", _D.n_cells, "number of uniform cells, >= l/eps"),
-    ParamSpec("dt_max", _D.dt_max, "largest internal time step [s], > 0", "s"),
     ParamSpec(
-        "sensor", _D.sensor, "y_i: 'exact' box integral or 'two_point' eps (w(th-eps)+w(th+eps))"
+        "tau_phase", 0.0, "sine delay phase [rad]", "rad", "the sine delay phase",
+        doc="`sine`: φ",
     ),
-)
+    ParamSpec(
+        "tau_table", "0:2", "table delay 't:tau, t:tau, ...' [s:s], tau >= 0, slopes < 1",
+        rule='`"t:τ, t:τ, …"`, τ ≥ 0, slopes < 1',
+        doc="`table`: piecewise-linear τ(t), constant outside",
+    ),
+    ParamSpec(
+        "history",
+        "paper",
+        "phi(t,x) on [-tau_max, 0]: 'paper', 'zero', 'mode', 'table'",
+        choices=HISTORY_KINDS,
+        doc="φ on [−τ_max, 0]",
+    ),
+    ParamSpec(
+        "history_amp", 1.0, "mode history amplitude A", meaning="the mode amplitude A",
+        doc="`mode`: A in A e^{λt} sin(kπx/l)",
+    ),
+    ParamSpec(
+        "history_lambda", 0.0, "mode history rate lambda [1/s]: A e^(lambda t) sin(k pi x/l)",
+        "1/s", "the mode rate λ", doc="`mode`: λ",
+    ),
+    ParamSpec(
+        "history_k", 1, "mode history mode number k >= 1", meaning="the mode number k", ge=1,
+        doc="`mode`: k",
+    ),
+    ParamSpec(
+        "history_table", "", "CSV 't, x1, x2, ...' for the 'table' history (relative to resources)",
+        rule="CSV path, absolute or relative to resources",
+        doc="`table`: header `t, x1, x2, …`, rows `t, φ(t,x1), …`, covering [−τ_max, 0]",
+    ),
+    ParamSpec(
+        "n_cells", _D.n_cells, "number of uniform cells, >= l/eps", meaning="the number of cells",
+        ge=4, le=MAX_CELLS, rule="≥ l/ε", doc="grid cells",
+    ),
+    ParamSpec(
+        "dt_max", _D.dt_max, "largest internal time step [s], > 0", "s",
+        "the largest internal step dt_max", gt=0.0, doc="largest internal step",
+    ),
+    ParamSpec(
+        "sensor",
+        _D.sensor,
+        "y_i: 'exact' box integral or 'two_point' eps (w(th-eps)+w(th+eps))",
+        choices=SENSOR_MODELS,
+        doc="sensor model: the exact box integral or the paper's two-point rule",
+    ),
+)  # fmt: skip
 
 
 def _delay(q: Mapping[str, Any]) -> DelayProfile:
-    kind = require_one_of("delay_profile", q["delay_profile"], DELAY_KINDS)
+    kind = q["delay_profile"]
     if kind == "constant":
         return ConstantDelay(q["tau"])
     if kind == "sine":
@@ -74,7 +130,7 @@ def _delay(q: Mapping[str, Any]) -> DelayProfile:
 
 
 def _history(q: Mapping[str, Any], base: Path | None) -> History:
-    kind = require_one_of("history", q["history"], HISTORY_KINDS)
+    kind = q["history"]
     if kind == "paper":
         return PaperHistory()
     if kind == "zero":
@@ -92,7 +148,12 @@ def _history(q: Mapping[str, Any], base: Path | None) -> History:
 def plant_config(
     q: Mapping[str, Any], n_agents: int, n_profile: int, base: Path | None = None
 ) -> PlantConfig:
-    """PlantConfig from a full parameter mapping; relative table paths resolve against `base`."""
+    """The PlantConfig of a full, spec-checked parameter mapping (FMI names); a relative
+    history_table resolves against `base`. The one place a PlantConfig is built."""
+    for spec in PLANT_PARAMETERS:
+        spec.check(q[spec.name])
+    # A tau_table is checked whatever the profile: every parameter against its own bounds.
+    TableDelay(*parse_table("tau_table", q["tau_table"]))
     return PlantConfig(
         n_agents=n_agents,
         l=q["l"],

@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator.observers import write_text_atomic
-from orchestrator.sweep.design import Sample, format_value
+from orchestrator.config.sweep import format_value
+from orchestrator.files import write_text
+from orchestrator.sweep.design import Sample
 from orchestrator.sweep.worker import Outcome
 
 METRICS = ("w_norm_end", "int_w2", "int_u2", "t_end", "wall_seconds")
@@ -64,7 +65,7 @@ def write_manifest(path: Path, params: list[str], rows: list[Row]) -> None:
                 r.error or "",
             ]
         )
-    write_text_atomic(path, buf.getvalue())
+    write_text(path, buf.getvalue())
 
 
 def _float(text: str | None) -> float:

@@ -39,10 +39,11 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from orchestrator.observers import write_text_atomic
-from orchestrator.runner import fmus_for
-from orchestrator.sweep.design import COSTS, Sweep, short_value
-from orchestrator.sweep.heatmap import best_row, draw_heatmap
+from orchestrator.config.sweep import COSTS, short_value
+from orchestrator.files import write_text
+from orchestrator.report.heatmap import best_row, draw_heatmap
+from orchestrator.run.runner import fmus_for
+from orchestrator.sweep.design import Sweep
 from orchestrator.sweep.manifest import Row, read_manifest, write_manifest
 from orchestrator.sweep.worker import KEY_PREFIX, Lean, Outcome, Recycler, Task, execute_run
 
@@ -177,7 +178,7 @@ def write_summary(result: SweepResult) -> Path:
         },
     }
     path = result.out_dir / "sweep.json"
-    write_text_atomic(path, json.dumps(_json_safe(data), indent=2, default=str) + "\n")
+    write_text(path, json.dumps(_json_safe(data), indent=2, default=str) + "\n")
     return path
 
 
@@ -245,7 +246,6 @@ def run_sweep(
             case=s.case,
             engine=sweep.engine,
             fmus=fmus.get((s.case.master.n_agents, s.case.master.profile_points)),
-            base_dir=str(sweep.scenario.path.parent.resolve()),
             out_file=str((runs_dir / f"{s.run_id}.csv").resolve()),
         )
         for s in pending

@@ -18,9 +18,10 @@ from pathlib import Path
 
 from distributed import WorkerPlugin
 
-from orchestrator.observers import write_results_csv
-from orchestrator.runner import extracted, run_case, value_at
-from orchestrator.scenario import Case
+from orchestrator.config.scenario import Case
+from orchestrator.fmu.extract import extracted
+from orchestrator.run.observers import write_results_csv
+from orchestrator.run.runner import run_case, value_at
 
 #: Task keys of sweep runs start with this (the recycler counts only these).
 KEY_PREFIX = "dps-run-"
@@ -34,7 +35,6 @@ class Task:
     case: Case
     engine: str
     fmus: dict[str, str] | None
-    base_dir: str
     out_file: str
 
 
@@ -73,7 +73,7 @@ def execute_run(task: Task) -> Outcome:
     Never raises: an FMU error, a bad value the FMUs refuse or an exception of our own becomes
     a failed outcome with its message (what was recorded up to a failure is still written).
     """
-    from orchestrator.summary import CaseMetrics
+    from orchestrator.report.summary import CaseMetrics
 
     t0 = time.perf_counter()
     nan = float("nan")
@@ -86,7 +86,7 @@ def execute_run(task: Task) -> Outcome:
             for model, p in fmus.items():
                 unzip[model], fresh = extracted(p)
                 made += fresh
-        run = run_case(task.case, task.engine, fmus, base_dir=Path(task.base_dir), unzip_dirs=unzip)
+        run = run_case(task.case, task.engine, fmus, unzip_dirs=unzip)
         write_results_csv(Path(task.out_file), run.result)
         m = CaseMetrics.of(run)
         return Outcome(

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.build import BuildOptions, build_fmu
+from orchestrator.fmu.build import BuildOptions, build_fmu
 
 
 @pytest.fixture(scope="session")

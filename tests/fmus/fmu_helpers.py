@@ -1,8 +1,24 @@
-"""Helpers for driving a built FMU through orchestrator.fmi in the tests."""
+"""Helpers for driving a built FMU through orchestrator.fmu.slave in the tests."""
 
 from __future__ import annotations
 
-from orchestrator.fmi import FmuInstance
+from collections.abc import Mapping
+from typing import Any
+
+from orchestrator.fmu.slave import FmuSlave
+
+
+class FmuInstance(FmuSlave):
+    """The tests' view of an FMU: values by name as lists and dicts, as a user types them."""
+
+    def __init__(self, path, name: str = "fmu") -> None:
+        super().__init__(path, name)
+
+    def get(self, names) -> list[float]:  # type: ignore[override]
+        return super().get(tuple(names)).tolist()
+
+    def set(self, values: Mapping[str, Any]) -> None:  # type: ignore[override]
+        self.set_values(values)
 
 
 def start(path, params=None, inputs=None, name="fmu") -> FmuInstance:

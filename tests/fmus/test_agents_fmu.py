@@ -13,7 +13,7 @@ from fmu_helpers import start, step
 
 from fmus.agents.config import AgentsConfig
 from fmus.agents.core import AgentsCore
-from orchestrator.fmi import FmuError
+from orchestrator.fmu.slave import FmuError
 
 INPUTS = {
     "y[1]": 0.04,

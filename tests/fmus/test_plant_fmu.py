@@ -9,11 +9,11 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
-from fmu_helpers import start, step
+from fmu_helpers import FmuInstance, start, step
 
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore
-from orchestrator.fmi import FmuError, FmuInstance
+from orchestrator.fmu.slave import FmuError
 
 
 def test_validates_without_problems(plant_fmu):

@@ -13,7 +13,8 @@ import pytest
 from fmus.agents.params import agents_config
 from fmus.plant.core import mode_growth_rate
 from fmus.plant.params import plant_config
-from orchestrator.analysis import (
+from orchestrator.config.scenario import load_scenario
+from orchestrator.report.analysis import (
     Operators,
     analyze_case,
     certificate_along,
@@ -21,8 +22,7 @@ from orchestrator.analysis import (
     frozen_decay_rate,
     lambda0,
 )
-from orchestrator.runner import run_case
-from orchestrator.scenario import load_scenario
+from orchestrator.run.runner import run_case
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 

@@ -8,8 +8,8 @@ import zipfile
 
 import pytest
 
-from orchestrator import build as build_mod
-from orchestrator.build import BuildError, BuildOptions, build_fmu, build_key
+from orchestrator.fmu import build as build_mod
+from orchestrator.fmu.build import BuildError, BuildOptions, build_fmu, build_key
 
 
 def test_second_build_is_skipped_by_its_key(tmp_path):
@@ -65,7 +65,7 @@ def test_unknown_model(tmp_path):
 
 
 def test_a_missing_compiler_is_a_build_error(tmp_path, monkeypatch):
-    from orchestrator import gateway
+    from orchestrator.fmu import gateway
 
     monkeypatch.setattr(gateway, "_build_cache", {})
     real = gateway.install_gateway

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from orchestrator.master import CONNECTIONS
-from orchestrator.runner import run_case
-from orchestrator.scenario import load_scenario
+from orchestrator.config.scenario import load_scenario
+from orchestrator.run.coupling import CONNECTIONS
+from orchestrator.run.runner import run_case
 
 ROOT = Path(__file__).resolve().parents[2]
 HOST_SOURCE = ROOT / "tests" / "chost" / "fmi_host.c"

@@ -8,9 +8,10 @@ from pathlib import Path
 from fmpy.util import read_csv
 from helpers import cli
 
-from orchestrator.master import Execution, GaussSeidel
-from orchestrator.observers import ProgressBar
-from orchestrator.slaves import DirectAgents, DirectPlant
+from orchestrator.run.coupling import Coupling, layouts_for
+from orchestrator.run.direct import direct_slave
+from orchestrator.run.master import Execution, GaussSeidel
+from orchestrator.run.observers import ProgressBar
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,7 +99,8 @@ def test_progress_bar_appears_only_for_runs_longer_than_its_delay():
     def run(delay: float) -> bool:
         bar = ProgressBar("probe", delay=delay)
         ex = Execution(
-            slaves={"plant": DirectPlant(2, 5), "agents": DirectAgents(2)},
+            slaves={"plant": direct_slave("plant", 2, 5), "agents": direct_slave("agents", 2)},
+            coupling=Coupling.of(layouts_for(2, 5)),
             start_time=0.0,
             step_size=0.01,
             n_steps=30,

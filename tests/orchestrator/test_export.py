@@ -11,8 +11,8 @@ from xml.etree import ElementTree as ET
 import pytest
 from helpers import cli
 
-from orchestrator.export import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
-from orchestrator.scenario import load_scenario
+from orchestrator.config.scenario import load_scenario
+from orchestrator.export.systems import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
 
 ROOT = Path(__file__).resolve().parents[2]
 NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}

@@ -11,7 +11,8 @@ from fmpy.util import write_csv
 from matplotlib.image import imread
 from PIL import Image
 
-from orchestrator.figures import draw_figures, indexed_columns, load_case, nearest_rows
+from orchestrator.config.scenario import load_scenario
+from orchestrator.report.figures import draw_figures, indexed_columns, load_case, nearest_rows
 
 N_AGENTS = 2
 K = 21
@@ -19,6 +20,8 @@ ROWS = 401
 T_END = 20.0
 EPS = 0.035
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+#: the paper's [report] table: which cases each figure draws, their labels and styles
+REPORT = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml").report
 PNGS = (
     "fig1_uncontrolled_surface.png",
     "fig2_mobile_surface.png",
@@ -98,7 +101,7 @@ def assert_png(path: Path) -> None:
 
 def test_all_figures_written(run_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "figures"
-    written = draw_figures(run_dir, out, eps=EPS)
+    written = draw_figures(run_dir, out, eps=EPS, report=REPORT)
     assert {p.name for p in written} == {*PNGS, "agents.gif"}
     for name in PNGS:
         assert_png(out / name)
@@ -112,7 +115,7 @@ def test_all_figures_written(run_dir: Path, tmp_path: Path) -> None:
 def test_missing_mobile_skips_fig2_and_gif(run_dir: Path, tmp_path: Path) -> None:
     shutil.rmtree(run_dir / "mobile")
     out = tmp_path / "figures"
-    written = draw_figures(run_dir, out, eps=EPS)
+    written = draw_figures(run_dir, out, eps=EPS, report=REPORT)
     names = {p.name for p in written}
     assert names == set(PNGS) - {"fig2_mobile_surface.png"}
     assert not (out / "fig2_mobile_surface.png").exists()
@@ -123,21 +126,21 @@ def test_missing_mobile_skips_fig2_and_gif(run_dir: Path, tmp_path: Path) -> Non
 
 def test_gif_can_be_disabled_and_calls_repeat(run_dir: Path, tmp_path: Path) -> None:
     for _ in range(2):
-        written = draw_figures(run_dir, tmp_path / "figures", eps=EPS, gif=False)
+        written = draw_figures(run_dir, tmp_path / "figures", eps=EPS, gif=False, report=REPORT)
         assert {p.name for p in written} == set(PNGS)
 
 
 def test_unreadable_case_is_skipped(run_dir: Path, tmp_path: Path) -> None:
     (run_dir / "uncontrolled" / "results.csv").write_text('"time"\n')
-    written = draw_figures(run_dir, tmp_path / "figures", eps=EPS, gif=False)
+    written = draw_figures(run_dir, tmp_path / "figures", eps=EPS, gif=False, report=REPORT)
     assert "fig1_uncontrolled_surface.png" not in {p.name for p in written}
     assert "fig3_norms.png" in {p.name for p in written}
 
 
 def test_empty_run_dir_returns_nothing(tmp_path: Path) -> None:
     (tmp_path / "run").mkdir()
-    assert draw_figures(tmp_path / "run", tmp_path / "figures") == []
-    assert draw_figures(tmp_path / "does-not-exist", tmp_path / "figures") == []
+    assert draw_figures(tmp_path / "run", tmp_path / "figures", report=REPORT) == []
+    assert draw_figures(tmp_path / "does-not-exist", tmp_path / "figures", report=REPORT) == []
     assert not (tmp_path / "figures").exists()
 
 

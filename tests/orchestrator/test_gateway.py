@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.gateway import GatewayBuildError, install_gateway
+from orchestrator.fmu.gateway import GatewayBuildError, install_gateway
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODULE_NAME = "gw_probe_slave"

@@ -11,10 +11,11 @@ import pytest
 from helpers import observed_order
 
 from fmus.plant.core import mode_growth_rate
-from orchestrator.master import Execution, GaussSeidel, SetValue
-from orchestrator.runner import run_case, run_scenario
-from orchestrator.scenario import load_scenario
-from orchestrator.slaves import DirectAgents, DirectPlant
+from orchestrator.config.scenario import load_scenario
+from orchestrator.run.coupling import Coupling, layouts_for
+from orchestrator.run.direct import direct_slave
+from orchestrator.run.master import Execution, GaussSeidel, SetValue
+from orchestrator.run.runner import run_case, run_scenario
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 
@@ -138,9 +139,13 @@ def test_gauss_seidel_calls_the_plant_first():
 
             return wrapped
 
-    slaves = {"plant": Spy(DirectPlant(2, 5), "plant"), "agents": Spy(DirectAgents(2), "agents")}
+    slaves = {
+        "plant": Spy(direct_slave("plant", 2, 5), "plant"),
+        "agents": Spy(direct_slave("agents", 2), "agents"),
+    }
     ex = Execution(
         slaves=slaves,
+        coupling=Coupling.of(layouts_for(2, 5)),
         start_time=0.0,
         step_size=0.01,
         n_steps=2,
@@ -166,7 +171,7 @@ def test_an_fmu_error_mid_run_stops_it_and_keeps_the_results(scenario, paper_fmu
     assert any("not finite" in r.message and r.status == 3 for r in seen)  # reached the user
     t = run.result["time"]
     assert t[0] == 0.0 and t[-1] == pytest.approx(1.0) and len(t) == 101
-    from orchestrator.runner import write_case
+    from orchestrator.run.runner import write_case
 
     path = write_case(run, tmp_path)
     assert path.read_text().count("\n") == 102  # header + the 101 rows recorded

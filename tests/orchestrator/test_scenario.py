@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.scenario import ScenarioError, load_scenario
+from orchestrator.config.scenario import ScenarioError, load_scenario
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 

@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator.observers import Recorder
-from orchestrator.runner import CaseRun
-from orchestrator.scenario import load_scenario
-from orchestrator.summary import summary_dict, summary_markdown, write_summary
+from orchestrator.config.scenario import load_scenario
+from orchestrator.report.summary import summary_dict, summary_markdown, write_summary
+from orchestrator.run.observers import Recorder
+from orchestrator.run.runner import CaseRun
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
+REPORT = load_scenario(PAPER).report  # the paper's reference case and the pair compared
 
 
 def fake_run(case, rate: float, theta1: float, u: float = -0.1) -> CaseRun:
@@ -32,7 +33,7 @@ def cases():
 
 
 def test_metrics_are_integrals_of_the_records(cases):
-    s = summary_dict("paper", "fmi", [fake_run(cases["fixed"], 0.1, 0.2)])
+    s = summary_dict("paper", "fmi", [fake_run(cases["fixed"], 0.1, 0.2)], REPORT)
     c = s["cases"]["fixed"]
     exact = 0.09 / 0.2 * (1 - np.exp(-0.2 * 20))  # ∫ 0.09 e^{−0.2t} dt
     assert c["int_w_norm_sq"] == pytest.approx(exact, rel=1e-3)
@@ -52,6 +53,7 @@ def test_the_verdict_follows_the_numbers(cases):
             fake_run(cases["mobile"], 0.15, 0.26),
             fake_run(cases["mobile_as_printed"], 0.07, 0.15),
         ],
+        REPORT,
     )
     laws = good["claims"]["laws"]
     assert laws["mobile"]["beats_fixed"] and not laws["mobile_as_printed"]["beats_fixed"]
@@ -69,6 +71,7 @@ def test_the_verdict_follows_the_numbers(cases):
             fake_run(cases["mobile"], 0.07, 0.15),
             fake_run(cases["mobile_as_printed"], 0.15, 0.26),
         ],
+        REPORT,
     )
     assert not bad["claims"]["laws"]["mobile"]["beats_fixed"]
     assert bad["claims"]["laws"]["mobile_as_printed"]["beats_fixed"]
@@ -84,7 +87,7 @@ def test_a_failed_case_is_reported_with_its_error(cases, tmp_path):
         0.1,
         error="plant: fmi2DoStep returned fmi2Error: u[1]: = nan is not finite",
     )
-    s = summary_dict("paper", "fmi", [fake_run(cases["fixed"], 0.1, 0.2), failed])
+    s = summary_dict("paper", "fmi", [fake_run(cases["fixed"], 0.1, 0.2), failed], REPORT)
     assert s["cases"]["mobile"]["status"] == "failed"
     assert "nan is not finite" in s["cases"]["mobile"]["error"]
     js, md = write_summary(tmp_path, s)

@@ -42,10 +42,10 @@ from unittest import mock
 import numpy as np
 import pytest
 
-from orchestrator import runner
-from orchestrator.export import export_case
-from orchestrator.master import Execution
-from orchestrator.scenario import load_scenario
+from orchestrator.config.scenario import load_scenario
+from orchestrator.export.systems import export_case
+from orchestrator.run import runner
+from orchestrator.run.master import Execution
 
 ROOT = Path(__file__).resolve().parents[2]
 HOSTS = Path(__file__).with_name("third_party_hosts.py")
@@ -93,7 +93,7 @@ class HostJacobi:
         self._set_pending(execution)
         slaves["plant"].do_step(t, h)
         slaves["agents"].do_step(t, h)
-        links = (execution.positions, execution.sensing, execution.actuation)
+        links = execution.coupling.links  # positions, sensing, actuation
         self.pending = [(link, slaves[link.src].get(link.src_names)) for link in links]
         if self.sets_now:
             self._set_pending(execution)

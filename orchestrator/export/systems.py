@@ -28,13 +28,10 @@ the OSP file and as the largest double in the SSD, which libcosim's SSP parser c
 from __future__ import annotations
 
 import math
-import os
-import secrets
 import shutil
 import sys
 import zipfile
-from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,8 +39,10 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from orchestrator.master import CONNECTIONS
-from orchestrator.scenario import Case
+from orchestrator.config.scenario import Case
+from orchestrator.errors import UsageError
+from orchestrator.files import atomic_path
+from orchestrator.run.coupling import CONNECTIONS
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -62,8 +61,10 @@ FMI_TYPES = ("Real", "Integer", "Boolean", "String")
 OSP_FILE = "OspSystemStructure.xml"
 
 
-class ExportError(ValueError):
+class ExportError(UsageError):
     """A case cannot be exported (a parameter the FMU does not have, or of a type it cannot take)."""
+
+    label = "export refused"
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ def fmu_variables(fmu: Path) -> dict[str, Variable]:
 
 def case_parameters(case: Case) -> dict[str, Mapping[str, Any]]:
     """The parameter values of each component, as the FMI engine sets them."""
-    return {"plant": case.plant, "agents": case.agents}
+    return {c: case.parameters(c) for c in COMPONENTS}
 
 
 def typed_parameters(
@@ -268,20 +269,6 @@ def osp_document(
     return _xml_bytes(root)
 
 
-@contextmanager
-def _atomic(path: Path) -> Iterator[Path]:
-    """A temporary path beside `path`, renamed onto it when the block succeeds (created with the
-    usual permissions, unlike mkstemp's 0600)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     """Write `<case>.ssp`, `OspSystemStructure.xml` and copies of both FMUs into out_dir."""
     out_dir = Path(out_dir)
@@ -299,7 +286,7 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     osp = osp_document(case, variables, names)
 
     ssp_path = out_dir / f"{case.name}.ssp"
-    with _atomic(ssp_path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with atomic_path(ssp_path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", ssd)
         for c in COMPONENTS:
             # FMUs are zips already: store them as they are.
@@ -307,9 +294,9 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     copies = {}
     for c in COMPONENTS:
         copies[c] = out_dir / names[c]
-        with _atomic(copies[c]) as tmp:
+        with atomic_path(copies[c]) as tmp:
             shutil.copyfile(fmus[c], tmp)
     osp_path = out_dir / OSP_FILE
-    with _atomic(osp_path) as tmp:
+    with atomic_path(osp_path) as tmp:
         tmp.write_bytes(osp)
     return Export(ssp=ssp_path, osp=osp_path, fmus=copies)

@@ -21,7 +21,8 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from orchestrator.sweep.design import COSTS, Param, Sweep, format_value, short_value
+from orchestrator.config.sweep import COSTS, Param, format_value, short_value
+from orchestrator.sweep.design import Sweep
 from orchestrator.sweep.manifest import Row
 
 MAX_PANELS = 6

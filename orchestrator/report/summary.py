@@ -1,5 +1,6 @@
-"""The run summary: metrics per case, ratios to `fixed`, and the claims, all computed from the
-recorded results (never typed in)."""
+"""The run summary: metrics per case, ratios to the reference case, and the claims, all computed
+from the recorded results (never typed in). Which case is the reference and which two the
+verdict compares is the scenario's [report] table (`Report`)."""
 
 from __future__ import annotations
 
@@ -11,30 +12,27 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.observers import write_text_atomic
-from orchestrator.runner import CaseRun, value_at
-
-REPORT_TIMES = (0.0, 5.0, 10.0, 15.0, 20.0)
-
-#: The cases whose agents move by a guidance law, and the law each uses.
-MOBILE_CASES = {
-    "mobile": "theorem1",
-    "mobile_as_printed": "theorem1_as_printed",
-    "corollary1": "corollary1",
-    "mobile_tau_varying": "theorem1",
-}
+from fmus.agents.config import MOBILE_LAWS
+from fmus.common import names
+from orchestrator.config.report import Report
+from orchestrator.files import write_text
+from orchestrator.run.runner import CaseRun, value_at
 
 
 def _columns(result: np.ndarray, base: str) -> list[str]:
-    return sorted(
-        (c for c in result.dtype.names if c.startswith(base + "[")),
-        key=lambda c: int(c[len(base) + 1 : -1]),
-    )
+    return sorted((c for c in result.dtype.names if c.startswith(base + "[")), key=names.sort_key)
 
 
-def _num(x: float) -> float | None:
+def _num(x: float | None) -> float | None:
     """JSON has no NaN: missing values are null."""
     return None if x is None or not math.isfinite(x) else float(x)
+
+
+def report_times(report: Report, run: CaseRun) -> tuple[float, ...]:
+    """The times the summary reports: the report's, else the case's start and stop."""
+    if report.times:
+        return tuple(float(t) for t in report.times)
+    return (run.case.master.start_time, run.case.master.stop_time)
 
 
 @dataclass(frozen=True)
@@ -55,7 +53,7 @@ class CaseMetrics:
     mean_distance_to_centre: float
 
     @classmethod
-    def of(cls, run: CaseRun) -> CaseMetrics:
+    def of(cls, run: CaseRun, times: tuple[float, ...] = ()) -> CaseMetrics:
         """Metrics of a run (NaN where the run stopped before a time)."""
         r = run.result
         t = r["time"] if r.size else np.zeros(0)
@@ -76,10 +74,8 @@ class CaseMetrics:
             error=run.error,
             wall_seconds=run.wall_seconds,
             t_end=float(t[-1]) if t.size else math.nan,
-            w_norm_at={tt: value_at(r, "w_norm", tt) for tt in REPORT_TIMES} if r.size else {},
-            theta_at={tt: [value_at(r, c, tt) for c in thetas] for tt in REPORT_TIMES}
-            if r.size
-            else {},
+            w_norm_at={tt: value_at(r, "w_norm", tt) for tt in times} if r.size else {},
+            theta_at={tt: [value_at(r, c, tt) for c in thetas] for tt in times} if r.size else {},
             int_w2=int_w2,
             int_u2=int_u2,
             mean_distance_to_centre=dist,
@@ -94,7 +90,7 @@ def ratios(m: CaseMetrics, ref: CaseMetrics | None) -> dict[str, float]:
     def over(a: float, b: float) -> float:
         return a / b if math.isfinite(a) and math.isfinite(b) and b != 0 else math.nan
 
-    end = max(REPORT_TIMES)
+    end = max(m.w_norm_at) if m.w_norm_at else math.nan
     return {
         "int_w2": over(m.int_w2, ref.int_w2),
         "int_u2": over(m.int_u2, ref.int_u2),
@@ -102,40 +98,46 @@ def ratios(m: CaseMetrics, ref: CaseMetrics | None) -> dict[str, float]:
     }
 
 
-def claims(metrics: dict[str, CaseMetrics]) -> dict[str, Any]:
-    """Which guidance laws reproduce the paper's Fig. 3 (mobile agents beat fixed ones), and why,
-    from the numbers: ∫‖w‖² and ‖w(T)‖ against `fixed`, and how close the agents keep to l/2,
-    where the slowest mode sin(πx/l) peaks."""
-    fixed = metrics.get("fixed")
-    out: dict[str, Any] = {"reference": "fixed", "laws": {}}
-    if fixed is None or fixed.status != "ok":
-        out["verdict"] = "The fixed-agent case did not run, so no law can be compared with it."
+def claims(metrics: dict[str, CaseMetrics], report: Report) -> dict[str, Any]:
+    """Which guidance laws beat the reference case (for the paper: mobile agents beat fixed
+    ones, its Fig. 3), and why, from the numbers: ∫‖w‖² and ‖w(T)‖ against the reference,
+    and how close the agents keep to l/2, where the slowest mode sin(πx/l) peaks."""
+    name = report.reference
+    ref = metrics.get(name) if name else None
+    out: dict[str, Any] = {"reference": name, "laws": {}}
+    if ref is None or ref.status != "ok":
+        out["verdict"] = (
+            f"The reference case {name!r} did not run, so no law can be compared with it."
+            if name
+            else "The scenario names no reference case ([report] reference)."
+        )
         return out
-    for name, law in MOBILE_CASES.items():
-        m = metrics.get(name)
-        if m is None or m.status != "ok":
+    for case, m in metrics.items():
+        if m.status != "ok" or m.law not in MOBILE_LAWS:
             continue
-        r = ratios(m, fixed)
+        r = ratios(m, ref)
         beats = r["int_w2"] < 1.0 and r["w_norm_end"] < 1.0
-        out["laws"][name] = {
-            "law": law,
+        out["laws"][case] = {
+            "law": m.law,
             "beats_fixed": bool(beats),
             "int_w2_ratio": r["int_w2"],
             "w_norm_end_ratio": r["w_norm_end"],
             "mean_distance_to_centre": m.mean_distance_to_centre,
         }
-    out["fixed_mean_distance_to_centre"] = fixed.mean_distance_to_centre
-    out["verdict"] = verdict(out)
+    out["fixed_mean_distance_to_centre"] = ref.mean_distance_to_centre
+    out["verdict"] = verdict(out, report)
     return out
 
 
-def verdict(c: dict[str, Any]) -> str:
+def verdict(c: dict[str, Any], report: Report) -> str:
     """A paragraph stating, from the computed claims, which law reproduces the paper and why."""
     laws = c["laws"]
-    if "mobile" not in laws or "mobile_as_printed" not in laws:
-        return "The `mobile` and `mobile_as_printed` cases are needed to decide between the signs."
-    a, b = laws["mobile"], laws["mobile_as_printed"]
-    d_fixed = c["fixed_mean_distance_to_centre"]
+    pair = tuple(report.compare)
+    if len(pair) != 2 or not all(p in laws for p in pair):
+        shown = " and ".join(f"`{p}`" for p in pair) or "two cases ([report] compare)"
+        return f"The {shown} cases are needed to decide between the signs."
+    a, b = laws[pair[0]], laws[pair[1]]
+    d_ref = c["fixed_mean_distance_to_centre"]
 
     def describe(name: str, x: dict[str, Any]) -> str:
         word = "reproduces" if x["beats_fixed"] else "does not reproduce"
@@ -145,17 +147,17 @@ def verdict(c: dict[str, Any]) -> str:
             f"{x['w_norm_end_ratio']:.2f}× the fixed agents'"
         )
 
-    lines = [describe("mobile", a) + ".", describe("mobile_as_printed", b) + "."]
-    winners = [n for n, x in (("mobile", a), ("mobile_as_printed", b)) if x["beats_fixed"]]
+    lines = [describe(pair[0], a) + ".", describe(pair[1], b) + "."]
+    winners = [n for n, x in ((pair[0], a), (pair[1], b)) if x["beats_fixed"]]
     if len(winners) == 1:
-        win, lose = (a, b) if winners == ["mobile"] else (b, a)
+        win, lose = (a, b) if winners == [pair[0]] else (b, a)
         lines.append(
             f"Why: on average the `{winners[0]}` agents keep {win['mean_distance_to_centre']:.3f} "
             f"from l/2, where the slowest mode sin(πx/l) peaks, against "
-            f"{lose['mean_distance_to_centre']:.3f} for the other sign and {d_fixed:.3f} for the "
+            f"{lose['mean_distance_to_centre']:.3f} for the other sign and {d_ref:.3f} for the "
             "fixed agents, so their actuation reaches the mode that decays last."
         )
-        if winners == ["mobile"]:
+        if win["law"] == "theorem1":
             lines.append(
                 "This is also the sign the Lyapunov argument needs: d/dθ ∫ b w dx = "
                 "w(θ+ε) − w(θ−ε) cancels the cross term of dV/dt; the printed sign doubles it."
@@ -167,11 +169,14 @@ def verdict(c: dict[str, Any]) -> str:
     return " ".join(lines)
 
 
-def summary_dict(scenario: str, engine: str, runs: list[CaseRun]) -> dict[str, Any]:
+def summary_dict(
+    scenario: str, engine: str, runs: list[CaseRun], report: Report | None = None
+) -> dict[str, Any]:
     """The JSON-able summary of a run of several cases."""
-    metrics = {r.case.name: CaseMetrics.of(r) for r in runs}
-    fixed = metrics.get("fixed")
-    fixed = fixed if fixed is not None and fixed.status == "ok" else None
+    report = Report.of(report)
+    metrics = {r.case.name: CaseMetrics.of(r, report_times(report, r)) for r in runs}
+    ref = metrics.get(report.reference) if report.reference else None
+    ref = ref if ref is not None and ref.status == "ok" else None
     cases = {}
     for run in runs:
         m = metrics[run.case.name]
@@ -190,16 +195,22 @@ def summary_dict(scenario: str, engine: str, runs: list[CaseRun]) -> dict[str, A
             "theta_at": {f"{t:g}": [_num(v) for v in vs] for t, vs in m.theta_at.items()},
             "int_w_norm_sq": _num(m.int_w2),
             "int_u_sq": _num(m.int_u2),
-            "ratios_to_fixed": {k: _num(v) for k, v in ratios(m, fixed).items()},
+            "ratios_to_fixed": {k: _num(v) for k, v in ratios(m, ref).items()},
         }
-    c = claims(metrics)
+    c = claims(metrics, report)
     c["laws"] = {
         k: {kk: (_num(vv) if isinstance(vv, float) else vv) for kk, vv in v.items()}
         for k, v in c["laws"].items()
     }
     if "fixed_mean_distance_to_centre" in c:
         c["fixed_mean_distance_to_centre"] = _num(c["fixed_mean_distance_to_centre"])
-    return {"scenario": scenario, "engine": engine, "cases": cases, "claims": c}
+    return {
+        "scenario": scenario,
+        "engine": engine,
+        "cases": cases,
+        "claims": c,
+        "report": report.model_dump(mode="json"),
+    }
 
 
 def _fmt(x: float | None, spec: str = ".4f") -> str:
@@ -208,19 +219,24 @@ def _fmt(x: float | None, spec: str = ".4f") -> str:
 
 def summary_markdown(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table plus the verdict."""
+    first = next(iter(summary["cases"].values()), {})
+    times = list(first.get("w_norm_at", {}))
+    ref = summary["claims"].get("reference") or "reference"
     head = (
-        "| case | law | status | ‖w(0)‖ | ‖w(5)‖ | ‖w(10)‖ | ‖w(15)‖ | ‖w(20)‖ | θ(20) | "
-        "∫‖w‖² dt | ∫\\|u\\|² dt | ∫‖w‖²/fixed | ∫\\|u\\|²/fixed | wall [s] |"
+        "| case | law | status | "
+        + " | ".join(f"‖w({t})‖" for t in times)
+        + f" | θ({times[-1] if times else 'T'}) | ∫‖w‖² dt | ∫\\|u\\|² dt | ∫‖w‖²/{ref} | "
+        f"∫\\|u\\|²/{ref} | wall [s] |"
     )
-    rows = [head, "|" + "---|" * 14]
+    rows = [head, "|" + "---|" * (len(times) + 9)]
     for name, c in summary["cases"].items():
         w = c["w_norm_at"]
-        th = c["theta_at"].get("20") or []
+        th = c["theta_at"].get(times[-1]) if times else None
         theta = ", ".join(_fmt(v, ".3f") for v in th) if th else "–"
         r = c["ratios_to_fixed"]
         rows.append(
             f"| `{name}` | `{c['law']}` | {c['status']} | "
-            + " | ".join(_fmt(w.get(k)) for k in ("0", "5", "10", "15", "20"))
+            + " | ".join(_fmt(w.get(k)) for k in times)
             + f" | {theta} | {_fmt(c['int_w_norm_sq'], '.5f')} | {_fmt(c['int_u_sq'], '.4f')} | "
             f"{_fmt(r.get('int_w2'), '.3f')} | {_fmt(r.get('int_u2'), '.3f')} | "
             f"{c['wall_seconds']:.1f} |"
@@ -237,7 +253,7 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> tuple[Path, Path]:
     """DIR/summary.json and DIR/summary.md, each written atomically."""
     js = out_dir / "summary.json"
     md = out_dir / "summary.md"
-    write_text_atomic(js, json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
+    write_text(js, json.dumps(summary, indent=2, ensure_ascii=False) + "\n")
     title = f"# Summary: scenario `{summary['scenario']}`, engine `{summary['engine']}`\n\n"
-    write_text_atomic(md, title + summary_markdown(summary))
+    write_text(md, title + summary_markdown(summary))
     return js, md

@@ -1,8 +1,11 @@
-"""Draw the paper's Figs. 1–5 and an agents' GIF from a run directory of `results.csv` files.
+"""Draw a run's figures — for the paper's scenario its Figs. 1–5 — and an agents' GIF from a run
+directory of `results.csv` files.
 
 A run directory holds one folder per case, ``RUN/<case>/results.csv``, written by
 `fmpy.util.write_csv` with the columns ``time, y[i], w_minus[i], w_plus[i], w_norm,
-w_profile[k], theta[i], theta_dot[i], u[i], f[i]``. Missing or unreadable cases are skipped;
+w_profile[k], theta[i], theta_dot[i], u[i], f[i]``. Which cases each figure draws, their
+labels and styles come from the scenario's [report] table (`Report`, scenarios/paper.toml);
+without one every case's ‖w(t)‖ is drawn. Missing or unreadable cases are skipped;
 `draw_figures` returns the figures it actually wrote.
 
 Only `matplotlib.figure.Figure` objects with an Agg canvas are used, never pyplot, so the
@@ -11,9 +14,10 @@ functions are safe to call repeatedly and from non-GUI processes.
 
 from __future__ import annotations
 
+import json
 import logging
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,34 +30,16 @@ from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
 from matplotlib.transforms import blended_transform_factory
 
+from orchestrator.config.report import Report
+from orchestrator.files import atomic_path
+
 log = logging.getLogger(__name__)
 
-CASES = ("uncontrolled", "fixed", "mobile", "mobile_as_printed", "corollary1", "mobile_tau_varying")
 DPI = 120
-PROFILE_TIMES = (0.0, 5.0, 10.0, 15.0)
 MAX_SURFACE_TIMES = 150
 MAX_SURFACE_POINTS = 81
 GIF_FRAMES = 90
 GIF_FPS = 15
-
-CASE_LABELS = {
-    "uncontrolled": "uncontrolled",
-    "fixed": "fixed agents",
-    "mobile": "mobile agents (Theorem 1)",
-    "mobile_as_printed": "mobile agents, guidance as printed",
-    "corollary1": "mobile agents, Corollary 1",
-    "mobile_tau_varying": "mobile agents, time-varying τ",
-}
-# (colour, line style, line width) per case in the norm plot.
-NORM_STYLES = {
-    "fixed": ("tab:blue", "-", 1.8),
-    "mobile": ("tab:red", "-", 1.8),
-    "mobile_as_printed": ("tab:orange", "-.", 1.6),
-    "uncontrolled": ("0.35", "--", 1.0),
-    "corollary1": ("tab:green", ":", 1.2),
-    "mobile_tau_varying": ("tab:purple", "--", 1.0),
-}
-TRAJECTORY_STYLES = {"mobile": "-", "mobile_as_printed": "-.", "corollary1": ":"}
 AGENT_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive")
 TIME_COLOURS = ("black", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
 
@@ -126,8 +112,9 @@ def _new_figure(width: float, height: float) -> Figure:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    """Write the figure as PNG and return its path."""
-    fig.savefig(path, dpi=DPI)
+    """Write the figure as PNG, atomically, and return its path."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
     return path
 
 
@@ -183,29 +170,32 @@ def draw_surface(
     return _save(fig, path)
 
 
-def draw_norms(cases: dict[str, np.ndarray], path: Path) -> Path | None:
-    """Draw ‖w(t)‖ against t for every case that has a w_norm column; None if there is none."""
+def draw_norms(cases: dict[str, np.ndarray], path: Path, report: Report) -> Path | None:
+    """Draw ‖w(t)‖ against t for every case the report gives a colour (every case when none
+    has one) that has a w_norm column; None if there is none."""
     fig = _new_figure(7.5, 4.8)
     ax = fig.add_subplot()
     drawn = 0
-    for case, (colour, style, width) in NORM_STYLES.items():
+    styled = [c for c, st in report.cases.items() if st.color]
+    for k, case in enumerate(styled or list(cases)):
         results = cases.get(case)
         if results is None or "w_norm" not in (results.dtype.names or ()):
             continue
+        style = report.style(case)
         ax.plot(
             results["time"],
             results["w_norm"],
-            color=colour,
-            linestyle=style,
-            linewidth=width,
-            label=CASE_LABELS[case],
+            color=style.color or f"C{k % 10}",
+            linestyle=style.line,
+            linewidth=style.width,
+            label=report.label(case),
         )
         drawn += 1
     if drawn == 0:
         return None
     ax.set_xlabel("t [s]")
     ax.set_ylabel("‖w(t, ·)‖ (L² norm)")
-    ax.set_title("L² norm of the state: fixed versus mobile agents")
+    ax.set_title("L² norm of the state")
     ax.set_ylim(bottom=0.0)
     ax.set_xlim(left=0.0)
     ax.grid(alpha=0.3)
@@ -231,10 +221,13 @@ def _mark_boxes(ax: Axes, theta_row: np.ndarray, eps: float, colour: str, level:
         )
 
 
-def draw_profiles(cases: dict[str, np.ndarray], path: Path, l: float, eps: float) -> Path | None:
-    """Draw w(t, x) against x at t = 0, 5, 10, 15 for `fixed` and `mobile`, boxes marked."""
+def draw_profiles(
+    cases: dict[str, np.ndarray], path: Path, l: float, eps: float, report: Report
+) -> Path | None:
+    """Draw w(t, x) against x at the report's profile times for its profile cases (one panel
+    each), the agents' boxes marked."""
     panels = []
-    for case in ("fixed", "mobile"):
+    for case in report.profiles:
         results = cases.get(case)
         grid = None if results is None else profile_grid(results, l)
         if grid is not None:
@@ -246,14 +239,14 @@ def draw_profiles(cases: dict[str, np.ndarray], path: Path, l: float, eps: float
     for ax, (case, results, (x, w)) in zip(axes, panels, strict=True):
         theta = indexed_columns(results, "theta")
         t = np.asarray(results["time"], dtype=float)
-        for level, row in enumerate(nearest_rows(results, PROFILE_TIMES)):
+        for level, row in enumerate(nearest_rows(results, report.profile_times or (0.0,))):
             colour = TIME_COLOURS[level % len(TIME_COLOURS)]
             ax.plot(x, w[row], color=colour, linewidth=1.6, label=f"t = {t[row]:g} s")
             if theta is not None:
                 _mark_boxes(ax, theta[row], eps, colour, level)
         ax.set_xlim(0.0, l)
         ax.set_xlabel("x [m]")
-        ax.set_title(CASE_LABELS[case])
+        ax.set_title(report.label(case))
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("w(t, x)")
     # The time colours are shared by the panels: one legend row below them, clear of the data.
@@ -265,12 +258,15 @@ def draw_profiles(cases: dict[str, np.ndarray], path: Path, l: float, eps: float
     return _save(fig, path)
 
 
-def draw_trajectories(cases: dict[str, np.ndarray], path: Path, l: float) -> Path | None:
-    """Draw θᵢ(t) of every agent for the mobile variants present; None if none has theta."""
+def draw_trajectories(
+    cases: dict[str, np.ndarray], path: Path, l: float, report: Report
+) -> Path | None:
+    """Draw θᵢ(t) of every agent for the report's trajectory cases; None if none has theta."""
     fig = _new_figure(7.5, 4.8)
     ax = fig.add_subplot()
     drawn = 0
-    for case, style in TRAJECTORY_STYLES.items():
+    for case in report.trajectories:
+        style = report.style(case).trajectory
         results = cases.get(case)
         theta = None if results is None else indexed_columns(results, "theta")
         if theta is None:
@@ -282,7 +278,7 @@ def draw_trajectories(cases: dict[str, np.ndarray], path: Path, l: float) -> Pat
                 color=AGENT_COLOURS[i % len(AGENT_COLOURS)],
                 linestyle=style,
                 linewidth=1.6,
-                label=f"θ{i + 1}, {CASE_LABELS[case]}",
+                label=f"θ{i + 1}, {report.label(case)}",
             )
         drawn += 1
     if drawn == 0:
@@ -298,9 +294,7 @@ def draw_trajectories(cases: dict[str, np.ndarray], path: Path, l: float) -> Pat
     return _save(fig, path)
 
 
-def draw_gif(
-    results: np.ndarray, path: Path, l: float, eps: float, label: str = CASE_LABELS["mobile"]
-) -> Path | None:
+def draw_gif(results: np.ndarray, path: Path, l: float, eps: float, label: str) -> Path | None:
     """Animate the profile and the agent boxes of one case into a GIF; None without profile."""
     grid = profile_grid(results, l)
     if grid is None:
@@ -348,7 +342,7 @@ def draw_gif(
     fig.set_layout_engine("none")
 
     writer = PillowWriter(fps=GIF_FPS)
-    with writer.saving(fig, str(path), dpi=80):
+    with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=80):
         for row in frames:
             line.set_ydata(w[row])
             for i, box in enumerate(boxes):
@@ -358,43 +352,51 @@ def draw_gif(
     return path
 
 
+def case_names(run_dir: Path) -> list[str]:
+    """The cases of a run directory: in summary.json's order when there is one, else by name."""
+    summary = Path(run_dir) / "summary.json"
+    if summary.is_file():
+        try:
+            return list(json.loads(summary.read_text(encoding="utf-8"))["cases"])
+        except (ValueError, KeyError, TypeError):
+            pass
+    return sorted(p.parent.name for p in Path(run_dir).glob("*/results.csv"))
+
+
 def draw_figures(
-    run_dir: Path, out_dir: Path, *, l: float = 1.0, eps: float = 0.035, gif: bool = True
+    run_dir: Path,
+    out_dir: Path,
+    *,
+    report: Report | Mapping[str, object] | None = None,
+    l: float = 1.0,
+    eps: float = 0.035,
+    gif: bool = True,
 ) -> list[Path]:
-    """Draw every figure the cases present in `run_dir` allow into `out_dir`; return their paths."""
+    """Draw every figure the report asks for and the cases present in `run_dir` allow into
+    `out_dir`; return their paths."""
+    report = Report.of(report)
     run_dir = Path(run_dir)
     out_dir = Path(out_dir)
-    cases = {c: r for c in CASES if (r := load_case(run_dir, c)) is not None}
+    wanted = dict.fromkeys([*case_names(run_dir), *report.drawn_cases()])
+    cases = {c: r for c in wanted if (r := load_case(run_dir, c)) is not None}
     if not cases:
         return []
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path | None] = []
-    # Both surfaces share one view, taken from the uncontrolled field when there is one.
-    view_case = next((cases[c] for c in ("uncontrolled", "mobile") if c in cases), None)
-    azim = 35.0 if view_case is None else surface_azimuth(view_case, l)
-    if "uncontrolled" in cases:
+    # The surfaces share one view, taken from the first surface case present.
+    surfaces = [c for c in report.surfaces if c in cases]
+    azim = surface_azimuth(cases[surfaces[0]], l) if surfaces else 35.0
+    for k, case in enumerate(surfaces):
+        path = out_dir / f"fig{k + 1}_{case}_surface.png"
+        title = f"w(t, x): {report.label(case)}"
+        written.append(draw_surface(cases[case], path, title, l, azim))
+    written.append(draw_norms(cases, out_dir / "fig3_norms.png", report))
+    written.append(draw_profiles(cases, out_dir / "fig4_profiles.png", l, eps, report))
+    written.append(draw_trajectories(cases, out_dir / "fig5_trajectories.png", l, report))
+    if gif and report.animate in cases:
         written.append(
-            draw_surface(
-                cases["uncontrolled"],
-                out_dir / "fig1_uncontrolled_surface.png",
-                "w(t, x) without control",
-                l,
-                azim,
+            draw_gif(
+                cases[report.animate], out_dir / "agents.gif", l, eps, report.label(report.animate)
             )
         )
-    if "mobile" in cases:
-        written.append(
-            draw_surface(
-                cases["mobile"],
-                out_dir / "fig2_mobile_surface.png",
-                f"w(t, x) with {CASE_LABELS['mobile']}",
-                l,
-                azim,
-            )
-        )
-    written.append(draw_norms(cases, out_dir / "fig3_norms.png"))
-    written.append(draw_profiles(cases, out_dir / "fig4_profiles.png", l, eps))
-    written.append(draw_trajectories(cases, out_dir / "fig5_trajectories.png", l))
-    if gif and "mobile" in cases:
-        written.append(draw_gif(cases["mobile"], out_dir / "agents.gif", l, eps))
     return [p for p in written if p is not None]

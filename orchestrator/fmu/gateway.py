@@ -15,9 +15,9 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-GATEWAY_SOURCE = (
-    Path(__file__).resolve().parent.parent / "fmus" / "common" / "gateway" / "fmi2_gateway.c"
-)
+import fmus
+
+GATEWAY_SOURCE = Path(fmus.__file__).resolve().parent / "common" / "gateway" / "fmi2_gateway.c"
 GATEWAY_MARKER = b"FMI2_PYTHONFMU_GATEWAY_V1"
 LINUX_DIR = "binaries/linux64"
 INNER_ARCNAME = f"{LINUX_DIR}/pythonfmu/libpythonfmu-export.so"

@@ -2,69 +2,33 @@
 
 from __future__ import annotations
 
-import atexit
 import math
-import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
-from fmpy import extract
 
+from orchestrator.config.scenario import Case, Scenario
 from orchestrator.errors import CoSimError
-from orchestrator.fmi import LogRecord
-from orchestrator.master import Algorithm, Execution, GaussSeidel, Jacobi, Manipulator
-from orchestrator.observers import ProgressBar, Recorder, recorded_variables, write_results_csv
-from orchestrator.scenario import Case, Scenario
-from orchestrator.slaves import DirectAgents, DirectPlant, FmuSlave, Slave
-
-ENGINES = ("fmi", "direct")
-
-#: (resolved FMU path, mtime in ns) → the folder it was extracted to, in this process. One
-#: extraction per process: the gateway and pythonfmu's binary are never unloaded, so every fresh
-#: extraction would map two more copies of them into the process.
-_EXTRACTED: dict[tuple[str, int], Path] = {}
-_SCRATCH: list[Path] = []
+from orchestrator.fmu.extract import extracted
+from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
+from orchestrator.run.coupling import MODEL_CLASSES, Coupling, layouts_for, recorded_variables
+from orchestrator.run.direct import direct_slave
+from orchestrator.run.master import ALGORITHMS, Algorithm, Execution, Manipulator, Slave
+from orchestrator.run.observers import ProgressBar, Recorder, write_results_csv
 
 
-def _scratch() -> Path:
-    """This process's folder for extracted FMUs: inside the dask worker's local directory
-    (which dask removes when the worker closes) or a temporary folder; removed at exit."""
-    if not _SCRATCH:
-        root = None
-        try:
-            from distributed import get_worker
+class Engine(StrEnum):
+    """What steps the models: their FMUs through fmpy, or the models in-process."""
 
-            root = get_worker().local_directory
-        except (ImportError, ValueError):
-            pass
-        folder = Path(tempfile.mkdtemp(prefix="dps_fmus_", dir=root))
-        _SCRATCH.append(folder)
-    return _SCRATCH[0]
+    fmi = "fmi"
+    direct = "direct"
 
 
-@atexit.register
-def remove_extractions() -> None:
-    """Remove this process's extracted FMUs (at exit; call it before an os._exit)."""
-    for folder in _SCRATCH:
-        shutil.rmtree(folder, ignore_errors=True)
-    _SCRATCH.clear()
-    _EXTRACTED.clear()
-
-
-def extracted(path: str | Path) -> tuple[Path, bool]:
-    """The folder `path` is extracted to in this process, and whether this call extracted it."""
-    p = Path(path).resolve()
-    key = (str(p), p.stat().st_mtime_ns)
-    folder = _EXTRACTED.get(key)
-    if folder is not None and folder.is_dir():
-        return folder, False
-    target = tempfile.mkdtemp(prefix=f"{p.stem}_", dir=_scratch())
-    folder = _EXTRACTED[key] = Path(extract(str(p), unzipdir=target))
-    return folder, True
+ENGINES = tuple(e.value for e in Engine)
 
 
 @dataclass
@@ -76,8 +40,7 @@ class CaseRun:
     result: np.ndarray
     wall_seconds: float
     error: str | None = None
-    #: Seconds spent inside the slaves' calls (FMI calls, or the cores for the direct engine).
-    #: Seconds inside the slaves' calls: FMI calls, or the cores' for the direct engine.
+    #: Seconds inside the slaves' calls: FMI calls, or the models' for the direct engine.
     slave_call_seconds: float = 0.0
     log: list[LogRecord] = field(default_factory=list)
 
@@ -131,47 +94,43 @@ def _check_eps(slaves: dict[str, Slave]) -> None:
 
 def make_algorithm(scheme: str, interpolate: bool) -> Algorithm:
     """The master algorithm by name, with or without input derivatives."""
-    if scheme == "gauss-seidel":
-        return GaussSeidel(interpolate)
-    if scheme == "jacobi":
-        return Jacobi(interpolate)
-    raise ValueError(f"unknown scheme {scheme!r}")
+    if scheme not in ALGORITHMS:
+        raise ValueError(f"unknown scheme {scheme!r}; schemes are {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[scheme](interpolate)
 
 
 def make_slaves(
     case: Case,
     engine: str,
     fmus: dict[str, Path] | None,
-    sink: Callable[[LogRecord], None] | None,
-    base_dir: Path | None,
+    sink: LogSink | None,
     unzip_dirs: dict[str, Path] | None = None,
 ) -> dict[str, Slave]:
-    """The two slaves of a case for the chosen engine.
+    """The slaves of a case for the chosen engine, in the coupling's order.
 
     `unzip_dirs` ({"plant": dir, "agents": dir}) reuses existing extractions of the FMUs
     (e.g. one per sweep worker process) instead of extracting them for this case.
     """
     n, k = case.master.n_agents, case.master.profile_points
-    if engine == "fmi":
+    if engine == Engine.fmi:
         if fmus is None:
             raise ValueError("the fmi engine needs the FMU paths")
         slaves: dict[str, Slave] = {}
         try:
             dirs = unzip_dirs or {}
-            for model in ("plant", "agents"):
+            for model in MODEL_CLASSES:
                 slaves[model] = FmuSlave(fmus[model], model, sink, unzip_dir=dirs.get(model))
-            _check_sizes(case, slaves, len(slaves["plant"].fmu.names("w_profile")))
+            plant = slaves["plant"]
+            assert isinstance(plant, FmuSlave)
+            _check_sizes(case, slaves, len(plant.names("w_profile")))
         except BaseException:
             for s in slaves.values():
                 s.finish()
             raise
         return slaves
-    if engine == "direct":
-        return {
-            "plant": DirectPlant(n, k, sink=sink, base_dir=base_dir),
-            "agents": DirectAgents(n, sink=sink),
-        }
-    raise ValueError(f"unknown engine {engine!r}; engines are {ENGINES}")
+    if engine == Engine.direct:
+        return {name: direct_slave(name, n, k, sink=sink) for name in MODEL_CLASSES}
+    raise ValueError(f"unknown engine {engine!r}; engines are {', '.join(ENGINES)}")
 
 
 def run_case(
@@ -179,10 +138,9 @@ def run_case(
     engine: str = "fmi",
     fmus: dict[str, Path] | None = None,
     *,
-    sink: Callable[[LogRecord], None] | None = None,
+    sink: LogSink | None = None,
     manipulators: list[Manipulator] | None = None,
     progress: bool = False,
-    base_dir: Path | None = None,
     direct_substeps: int | None = None,
     scheme: str | None = None,
     unzip_dirs: dict[str, Path] | None = None,
@@ -196,24 +154,25 @@ def run_case(
         if sink is not None:
             sink(record)
 
-    substeps = 1 if engine == "fmi" else (direct_substeps or m.direct_substeps)
-    recorder = Recorder(recorded_variables(m.n_agents, m.profile_points), every=substeps)
+    layouts = layouts_for(m.n_agents, m.profile_points)
+    substeps = 1 if engine == Engine.fmi else (direct_substeps or m.direct_substeps)
+    recorder = Recorder(recorded_variables(layouts), every=substeps)
     t0 = time.perf_counter()
     try:
-        slaves = make_slaves(case, engine, fmus, collect, base_dir, unzip_dirs)
+        slaves = make_slaves(case, engine, fmus, collect, unzip_dirs)
     except CoSimError as exc:
         return CaseRun(case, engine, recorder.result(), time.perf_counter() - t0, str(exc), log=log)
     error: CoSimError | None = None
-    execution = None
     try:
         for slave in slaves.values():
             slave.setup(m.start_time)
-        slaves["plant"].set_parameters(case.plant)
-        slaves["agents"].set_parameters(case.agents)
+        for name, slave in slaves.items():
+            slave.set_parameters(case.parameters(name))
         _check_eps(slaves)
         observers = [recorder, ProgressBar(f"{case.name} ({engine})", enabled=progress)]
         execution = Execution(
             slaves=slaves,
+            coupling=Coupling.of(layouts),
             start_time=m.start_time,
             step_size=m.step / substeps,
             n_steps=m.n_steps * substeps,
@@ -259,7 +218,7 @@ def value_at(result: np.ndarray, column: str, t: float) -> float:
 
 def fmus_for(case: Case, fmu_dir: Path) -> dict[str, Path]:
     """Both FMUs built for the case's n and K (skipped when already built from these sources)."""
-    from orchestrator.build import MODELS, BuildOptions, build_fmu
+    from orchestrator.fmu.build import BuildOptions, build_fmu
 
     options = BuildOptions(n_agents=case.master.n_agents, profile_points=case.master.profile_points)
     out = (
@@ -267,7 +226,7 @@ def fmus_for(case: Case, fmu_dir: Path) -> dict[str, Path]:
         if options == BuildOptions()
         else fmu_dir / f"n{options.n_agents}_K{options.profile_points}"
     )
-    return {model: build_fmu(model, options, out) for model in MODELS}
+    return {model: build_fmu(model, options, out) for model in MODEL_CLASSES}
 
 
 def run_scenario(
@@ -288,19 +247,11 @@ def run_scenario(
     names = case_names or list(scenario.cases)
     cases = [scenario.case(n) for n in names]
     runs = []
-    # Each FMU is extracted once per process (see `extracted`), not once per case.
+    # Each FMU is extracted once per process (see fmu.extract), not once per case.
     for case in cases:
-        fmus = fmus_for(case, fmu_dir) if engine == "fmi" else None
+        fmus = fmus_for(case, fmu_dir) if engine == Engine.fmi else None
         dirs = {name: extracted(path)[0] for name, path in fmus.items()} if fmus else None
-        run = run_case(
-            case,
-            engine,
-            fmus,
-            sink=sink,
-            progress=progress,
-            base_dir=scenario.path.parent,
-            unzip_dirs=dirs,
-        )
+        run = run_case(case, engine, fmus, sink=sink, progress=progress, unzip_dirs=dirs)
         write_case(run, out_dir)
         runs.append(run)
         if on_case is not None:

@@ -18,7 +18,7 @@ from fmus.common.slave import BUILD_FILE
 
 FMUS_DIR = Path(fmus.__file__).resolve().parent
 
-#: model → (script in fmus/<model>/, model class name = modelIdentifier)
+#: model → (its FMU script in fmus/<model>/, the FMU class = modelIdentifier)
 MODELS = {
     "plant": ("dps_plant_fmu.py", "DpsPlant"),
     "agents": ("dps_agents_fmu.py", "DpsAgents"),
@@ -104,7 +104,7 @@ def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool =
         from pythonfmu.builder import FmuBuilder
     except ImportError as exc:
         raise BuildError(f"pythonfmu is not installed ({exc}); run `make venv` first") from exc
-    from orchestrator.gateway import GatewayBuildError, install_gateway
+    from orchestrator.fmu.gateway import GatewayBuildError, install_gateway
 
     if model not in MODELS:
         raise BuildError(f"unknown model {model!r}; known models: {', '.join(MODELS)}")

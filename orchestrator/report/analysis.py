@@ -23,14 +23,12 @@ import scipy.linalg as sla
 from scipy.special import lambertw
 
 from fmus.agents.config import AgentsConfig
-from fmus.agents.params import agents_config
 from fmus.plant.config import PlantConfig
 from fmus.plant.delay import ConstantDelay
-from fmus.plant.params import plant_config
 from fmus.plant.space import box_load, mass_and_stiffness
-from orchestrator.observers import write_text_atomic
-from orchestrator.runner import CaseRun
-from orchestrator.scenario import Case
+from orchestrator.config.scenario import Case
+from orchestrator.files import write_text
+from orchestrator.run.runner import CaseRun
 
 
 @dataclass(frozen=True)
@@ -225,9 +223,8 @@ def analyze_case(
 ) -> dict[str, Any]:
     """Certificate along the run's trajectory and, for two agents, the decay map; writes
     DIR/analysis.json and the two figures; returns the JSON-able report."""
-    n, k = case.master.n_agents, case.master.profile_points
-    plant = plant_config(case.plant, n, k)
-    agents = agents_config(case.agents, n)
+    n = case.master.n_agents
+    plant, agents = case.plant_config, case.agents_config
     r = thetas_run.result
     cols = [f"theta[{i + 1}]" for i in range(n)]
     stride = max(1, r.size // 200)
@@ -281,5 +278,5 @@ def analyze_case(
             report["figures"].append(
                 str(draw_decay_map(grid, alpha, out_dir / "decay_map.png", trajectories, best))
             )
-    write_text_atomic(out_dir / "analysis.json", json.dumps(report, indent=2) + "\n")
+    write_text(out_dir / "analysis.json", json.dumps(report, indent=2) + "\n")
     return report

@@ -3,8 +3,6 @@ progress bar."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -13,26 +11,8 @@ from fmpy.util import write_csv
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from orchestrator.errors import CoSimError
-from orchestrator.master import Execution, indexed
-
-
-def recorded_variables(n: int, k_points: int) -> dict[str, tuple[str, ...]]:
-    """The variables recorded from each slave: every output of both FMUs."""
-    return {
-        "plant": (
-            *indexed("y", n),
-            *indexed("w_minus", n),
-            *indexed("w_plus", n),
-            "w_norm",
-            *indexed("w_profile", k_points),
-        ),
-        "agents": (
-            *indexed("theta", n),
-            *indexed("theta_dot", n),
-            *indexed("u", n),
-            *indexed("f", n),
-        ),
-    }
+from orchestrator.files import atomic_path
+from orchestrator.run.master import Execution
 
 
 class Recorder:
@@ -81,28 +61,8 @@ class Recorder:
 
 def write_results_csv(path: Path, result: np.ndarray) -> None:
     """Write as fmpy's write_csv does, atomically (temporary name, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write_csv(tmp, result)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write text to a temporary name and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        write_csv(str(tmp), result)
 
 
 class ProgressBar:

@@ -1,0 +1,73 @@
+"""The agents FMU's model: its variable table and the runtime around fmus.agents.core.
+
+Size: n agents, fixed at build time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+from fmus.agents.core import AgentsCore
+from fmus.agents.params import AGENTS_PARAMETERS, agents_config
+from fmus.common.model import INTERNAL, Dep, Model, Var, param
+
+_AGENT = ("n",)
+_FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))
+
+VARIABLES: tuple[Var, ...] = (
+    *INTERNAL,
+    *(param(s) for s in AGENTS_PARAMETERS),
+    Var(
+        "y", "input", "sensor reading y_i (from the plant) (agent {i})", shape=_AGENT,
+        derivative=True, doc="sensor reading yi (from the plant)", doc_unit="m·[w]",
+    ),
+    Var(
+        "w_minus", "input", "w(t, theta_i - eps) (from the plant) (agent {i})", shape=_AGENT,
+        derivative=True, doc="w(t, θi − ε) (from the plant)", doc_unit="[w]",
+    ),
+    Var(
+        "w_plus", "input", "w(t, theta_i + eps) (from the plant) (agent {i})", shape=_AGENT,
+        derivative=True, doc="w(t, θi + ε) (from the plant)", doc_unit="[w]",
+    ),
+    Var("theta", "output", "position theta_{i} [m]", "m", shape=_AGENT, doc="position θi"),
+    Var(
+        "theta_dot", "output", "velocity theta_{i}' [m/s]", "m/s", shape=_AGENT,
+        doc="velocity θi'",
+    ),
+    Var(
+        "u", "output", "actuator signal u_{i} = -sum_(j in N_{i}) r_{i}j y_j", shape=_AGENT,
+        depends=(Dep("y", "all"),), doc="actuator signal ui = −Σ_{j∈N_i} r_ij yj",
+    ),
+    Var(
+        "f", "output", "guidance force f_{i} [N]", "N", shape=_AGENT, depends=_FIELD,
+        doc="guidance force fi",
+    ),
+)  # fmt: skip
+
+
+class AgentsModel(Model):
+    """Mobile actuator–sensor network: m θ'' = f by the guidance law, u = −Γ y over N_i."""
+
+    kind = "agents"
+    summary = (
+        "n vehicles m_i theta_i'' = f_i (guidance law) with output feedback "
+        "u = -Gamma y over the neighbour graph (Jiang, Cui & Lou, IFAC 2014)"
+    )
+    variables: ClassVar[tuple[Var, ...]] = VARIABLES
+    feedthrough = frozenset({"y", "w_minus", "w_plus"})
+
+    def make_core(self) -> AgentsCore:
+        return AgentsCore(agents_config(self.parameters(), self.sizes["n"]))
+
+    def _inputs(self) -> tuple[Any, Any, Any]:
+        return self.block("y"), self.block("w_minus"), self.block("w_plus")
+
+    def compute_outputs(self) -> Mapping[str, Any]:
+        out = self.ensure_core().outputs(*self._inputs())
+        return {"theta": out.theta, "theta_dot": out.theta_dot, "u": out.u, "f": out.f}
+
+    def advance(self, t: float, h: float) -> None:
+        blocks = self.layout.blocks
+        rates = tuple(self.rates[blocks[b][1]] for b in ("y", "w_minus", "w_plus"))
+        self.warnings.extend(self.core.step(h, *self._inputs(), rates))

@@ -1,0 +1,539 @@
+"""The FMU semantics in plain Python: a variable table per model, and a model runtime that holds
+the values by value reference and drives a numerics core.
+
+Each FMU declares its interface once, as a tuple of `Var` (name, causality, type, shape, unit,
+description, direct dependencies, input derivatives, the parameter spec). Everything else is
+derived from that table: the value references (`Layout`), the pythonfmu variables and the
+modelDescription (fmus/common/slave.py), the in-process adapter of the direct engine, the
+recorder's columns, the connections' checks and the README tables.
+
+`Model` answers FMI-like calls on whole blocks of value references with numpy arrays (no
+per-element Python calls) and raises ConfigError / InputError with a message naming the
+variable; the FMU glue turns those into logged fmi2Error, the direct engine into CoSimError.
+It imports numpy and the standard library only.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from fmus.common import names
+from fmus.common.errors import ConfigError, InputError
+from fmus.common.params import ParamSpec
+
+TYPES = ("Real", "Integer", "Boolean", "String")
+CAUSALITIES = ("parameter", "input", "output", "local")
+
+
+@dataclass(frozen=True)
+class Dep:
+    """A direct dependency of an output on an input: the input's element with the same index
+    (`same`) or every element of the input (`all`)."""
+
+    input: str
+    mode: str = "same"
+
+
+@dataclass(frozen=True)
+class Var:
+    """One variable of a model's interface: a scalar, or an array of `shape` (size names)."""
+
+    name: str
+    causality: str
+    description: str
+    unit: str = ""
+    type: str = "Real"
+    shape: tuple[str, ...] = ()
+    depends: tuple[Dep, ...] = ()
+    #: inputs: accepts its first time derivative (fmi2SetRealInputDerivatives)
+    derivative: bool = False
+    #: parameters: the spec with the default and the bounds
+    spec: ParamSpec | None = None
+    #: inputs: the start value of every element
+    start: float = 0.0
+    #: the README's meaning column (Markdown); the description when empty
+    doc: str = ""
+    #: the README's unit when it is not an FMI unit (e.g. "m·[w]", [w] the unit of w)
+    doc_unit: str = ""
+
+    def __post_init__(self) -> None:
+        if self.causality not in CAUSALITIES or self.type not in TYPES:
+            raise ValueError(f"{self.name}: bad causality {self.causality!r} or type {self.type!r}")
+        if self.causality == "parameter" and self.spec is None:
+            raise ValueError(f"parameter {self.name} has no spec")
+
+    @property
+    def variability(self) -> str:
+        """fixed for parameters, discrete for Integer locals, continuous for Real signals."""
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+    def element_description(self, index: tuple[int, ...]) -> str:
+        """The description of one element, {i} and {j} filled in (1-based)."""
+        i = index[0] if index else ""
+        j = index[1] if len(index) > 1 else ""
+        return self.description.format(i=i, j=j)
+
+
+#: Value reference 0 of every model: the old C gateway sets it to 1 around fmi2SetReal to
+#: carry fmi2SetRealInputDerivatives (first time derivatives of inputs).
+INPUT_MODE = "dps_input_mode"
+INTERNAL = (
+    Var(
+        INPUT_MODE, "local", "internal: 1 while the gateway sets input derivatives", type="Integer"
+    ),
+)
+
+
+def param(spec: ParamSpec) -> Var:
+    """The parameter variable of a spec (its type from the default)."""
+    kind = {float: "Real", int: "Integer", str: "String", bool: "Boolean"}[spec.kind]
+    return Var(
+        spec.name,
+        "parameter",
+        spec.description,
+        unit=spec.unit,
+        type=kind,
+        shape=spec.shape,
+        spec=spec,
+        doc=spec.doc,
+    )
+
+
+@dataclass(frozen=True)
+class Element:
+    """One scalar variable of an expanded table: its FMI name, value reference and slot (its
+    position in the store of its type)."""
+
+    name: str
+    var: Var
+    index: tuple[int, ...]
+    vr: int
+    slot: int
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A table expanded for concrete sizes: every element with its value reference, in table
+    order (the value references are 0, 1, 2, …, the order pythonfmu registers them in)."""
+
+    variables: tuple[Var, ...]
+    sizes: Mapping[str, int]
+    elements: tuple[Element, ...]
+    by_name: Mapping[str, Element]
+    #: base name → (type, slice of slots)
+    blocks: Mapping[str, tuple[str, slice]]
+    #: number of elements of each type
+    counts: Mapping[str, int]
+    #: per value reference: type index (TYPES), slot, causality index (CAUSALITIES)
+    vr_type: np.ndarray = field(repr=False)
+    vr_slot: np.ndarray = field(repr=False)
+    vr_causality: np.ndarray = field(repr=False)
+
+    @classmethod
+    def of(cls, variables: Sequence[Var], sizes: Mapping[str, int]) -> Layout:
+        """Expand `variables` for `sizes` ({"n": 2, "K": 101})."""
+        elements: list[Element] = []
+        counts = dict.fromkeys(TYPES, 0)
+        blocks: dict[str, tuple[str, slice]] = {}
+        seen: set[str] = set()
+        for var in variables:
+            if var.name in seen:
+                raise ValueError(f"variable {var.name!r} is declared twice")
+            seen.add(var.name)
+            shape = tuple(sizes[s] for s in var.shape)
+            first = counts[var.type]
+            for name in names.elements(var.name, shape):
+                _, index = names.split(name)
+                elements.append(Element(name, var, index, len(elements), counts[var.type]))
+                counts[var.type] += 1
+            blocks[var.name] = (var.type, slice(first, counts[var.type]))
+        return cls(
+            variables=tuple(variables),
+            sizes=dict(sizes),
+            elements=tuple(elements),
+            by_name={e.name: e for e in elements},
+            blocks=blocks,
+            counts=counts,
+            vr_type=np.array([TYPES.index(e.var.type) for e in elements], dtype=np.int64),
+            vr_slot=np.array([e.slot for e in elements], dtype=np.int64),
+            vr_causality=np.array(
+                [CAUSALITIES.index(e.var.causality) for e in elements], dtype=np.int64
+            ),
+        )
+
+    def var(self, base: str) -> Var:
+        """The variable named `base`."""
+        return next(v for v in self.variables if v.name == base)
+
+    def vrs(self, element_names: Iterable[str]) -> np.ndarray:
+        """The value references of element names; InputError naming an unknown one."""
+        try:
+            return np.array([self.by_name[n].vr for n in element_names], dtype=np.int64)
+        except KeyError as exc:
+            raise InputError(str(exc.args[0]), "is not a variable of this model") from None
+
+    def names_of(self, causality: str, type_: str | None = None) -> tuple[str, ...]:
+        """Element names of one causality (and type), in value-reference order."""
+        return tuple(
+            e.name
+            for e in self.elements
+            if e.var.causality == causality and (type_ is None or e.var.type == type_)
+        )
+
+    def dependencies(self, element: Element) -> tuple[str, ...]:
+        """The input elements an output element depends on directly, in value-reference order."""
+        out: list[str] = []
+        for dep in element.var.depends:
+            var = self.var(dep.input)
+            if dep.mode == "same":
+                out.append(names.element(var.name, element.index))
+            else:
+                out.extend(names.elements(var.name, tuple(self.sizes[s] for s in var.shape)))
+        return tuple(sorted(out, key=lambda n: self.by_name[n].vr))
+
+
+_REAL, _INT, _BOOL, _STR = range(4)
+_PARAM, _INPUT, _OUTPUT, _LOCAL = range(4)
+
+
+@dataclass
+class _Access:
+    """What a block of value references touches (cached per block)."""
+
+    slots: np.ndarray
+    bases: frozenset[str]
+    outputs: bool
+
+
+class Model(ABC):
+    """The runtime of one model instance: the values of every variable by value reference, and
+    the core that the step advances.
+
+    Subclasses declare `variables` (the table) and implement `make_core`, `compute_outputs`
+    and `advance`; they may react to new inputs (`inputs_changed`) and keep extra state.
+    """
+
+    #: short name ("plant", "agents")
+    kind: ClassVar[str]
+    #: one line for the modelDescription
+    summary: ClassVar[str]
+    #: the variable table
+    variables: ClassVar[tuple[Var, ...]]
+    #: input bases whose new values change the outputs before the next step (feedthrough)
+    feedthrough: ClassVar[frozenset[str]] = frozenset()
+
+    def __init__(self, sizes: Mapping[str, int], resources: Path | None = None) -> None:
+        self.sizes = dict(sizes)
+        self.layout = Layout.of(self.variables, self.sizes)
+        self.resources = resources
+        c = self.layout.counts
+        self.reals = np.zeros(c["Real"])
+        self.ints = np.zeros(c["Integer"], dtype=np.int64)
+        self.bools = np.zeros(c["Boolean"], dtype=bool)
+        self.strings: list[str] = [""] * c["String"]
+        #: first time derivatives of the Real inputs that accept them (zero after every step)
+        self.rates = np.zeros(c["Real"])
+        self._accepts_rate = np.zeros(c["Real"], dtype=bool)
+        for var in self.variables:
+            if var.causality == "input" and var.derivative:
+                self._accepts_rate[self.layout.blocks[var.name][1]] = True
+        self.start_time = 0.0
+        self.initialized = False
+        self.core: Any = None
+        #: messages for the host at warning level, drained by the adapter after each call
+        self.warnings: list[str] = []
+        self._fresh = False
+        self._access: dict[tuple[int, bytes], _Access] = {}
+        self._set_defaults()
+
+    # -- values ---------------------------------------------------------------------------------
+    def _set_defaults(self) -> None:
+        for var in self.variables:
+            kind, block = self.layout.blocks[var.name]
+            if var.causality == "parameter":
+                assert var.spec is not None
+                values = np.ravel(np.asarray(var.spec.default_array(self.sizes), dtype=object))
+                self._store(kind)[block] = (
+                    list(values) if kind == "String" else values.astype(_DTYPES[kind])
+                )
+            elif var.causality == "input":
+                self.reals[block] = var.start
+
+    def _store(self, kind: str) -> Any:
+        return {"Real": self.reals, "Integer": self.ints, "Boolean": self.bools}.get(
+            kind, self.strings
+        )
+
+    def block(self, base: str) -> Any:
+        """The values of variable `base`: a view into the store for numbers (shape as declared),
+        a list for strings, a Python scalar for scalars."""
+        kind, sl = self.layout.blocks[base]
+        var = self.layout.var(base)
+        if kind == "String":
+            values = self.strings[sl]
+            return values[0] if not var.shape else values
+        view = self._store(kind)[sl]
+        if not var.shape:
+            return view[0].item()
+        return view.reshape(tuple(self.sizes[s] for s in var.shape))
+
+    def parameters(self) -> dict[str, Any]:
+        """Every parameter element by FMI name, as Python scalars."""
+        out: dict[str, Any] = {}
+        for e in self.layout.elements:
+            if e.var.causality == "parameter":
+                out[e.name] = self._element_value(e)
+        return out
+
+    def _element_value(self, e: Element) -> Any:
+        if e.var.type == "String":
+            return self.strings[e.slot]
+        return self._store(e.var.type)[e.slot].item()
+
+    def set_parameters(self, values: Mapping[str, Any]) -> None:
+        """Set parameters by FMI name (as a host would, one typed call per type)."""
+        for name, value in values.items():
+            e = self.layout.by_name.get(name)
+            if e is None or e.var.causality != "parameter":
+                raise ConfigError(name, "is not a parameter of this model")
+            vr = np.array([e.vr])
+            if e.var.type == "Real":
+                self.set_real(vr, [float(value)])
+            elif e.var.type == "Integer":
+                self.set_integer(vr, [int(value)])
+            elif e.var.type == "Boolean":
+                self.set_boolean(vr, [bool(value)])
+            else:
+                self.set_string(vr, [str(value)])
+
+    # -- block access by value reference ------------------------------------------------------
+    def _resolve(self, vrs: Any, type_index: int, call: str) -> _Access:
+        arr = np.asarray(vrs, dtype=np.int64)
+        key = (type_index, arr.tobytes())
+        hit = self._access.get(key)
+        if hit is not None:
+            return hit
+        layout = self.layout
+        bad = (arr < 0) | (arr >= len(layout.elements))
+        if bad.any():
+            raise InputError(call, f"value reference {int(arr[bad][0])} does not exist")
+        wrong = layout.vr_type[arr] != type_index
+        if wrong.any():
+            e = layout.elements[int(arr[wrong][0])]
+            raise InputError(
+                e.name, f"is a {e.var.type} variable, not {TYPES[type_index]} ({call})"
+            )
+        slots = layout.vr_slot[arr]
+        bases = frozenset(layout.elements[int(v)].var.name for v in arr)
+        outputs = bool((layout.vr_causality[arr] == _OUTPUT).any())
+        hit = _Access(slots, bases, outputs)
+        if len(self._access) < 256:
+            self._access[key] = hit
+        return hit
+
+    def _check_settable(self, access: _Access, vrs: Any, call: str) -> None:
+        causes = self.layout.vr_causality[np.asarray(vrs, dtype=np.int64)]
+        if (causes == _OUTPUT).any():
+            e = self.layout.elements[int(np.asarray(vrs)[causes == _OUTPUT][0])]
+            raise InputError(e.name, f"is an output and cannot be set ({call})")
+        if self.initialized and (causes == _PARAM).any():
+            e = self.layout.elements[int(np.asarray(vrs)[causes == _PARAM][0])]
+            raise ConfigError(e.name, "is a fixed parameter and cannot change after initialisation")
+
+    def _after_set(self, access: _Access, vrs: Any) -> None:
+        causes = self.layout.vr_causality[np.asarray(vrs, dtype=np.int64)]
+        if (causes == _PARAM).any():
+            self.core = None
+            self._fresh = False
+        inputs = access.bases & self._input_bases
+        if inputs:
+            self.inputs_changed(inputs)
+            if inputs & self.feedthrough:
+                self._fresh = False
+
+    @property
+    def _input_bases(self) -> frozenset[str]:
+        return frozenset(v.name for v in self.variables if v.causality == "input")
+
+    def get_real(self, vrs: Any) -> np.ndarray:
+        """Real values at the value references `vrs` (outputs refreshed first if stale)."""
+        access = self._resolve(vrs, _REAL, "fmi2GetReal")
+        if access.outputs and not self._fresh:
+            self.refresh()
+        return self.reals[access.slots]
+
+    def set_real(self, vrs: Any, values: Any) -> None:
+        """Set Real parameters or inputs."""
+        access = self._resolve(vrs, _REAL, "fmi2SetReal")
+        self._check_settable(access, vrs, "fmi2SetReal")
+        self.reals[access.slots] = values
+        self._after_set(access, vrs)
+
+    def set_real_input_derivatives(self, vrs: Any, values: Any) -> None:
+        """First time derivatives of Real inputs, for the next step only."""
+        access = self._resolve(vrs, _REAL, "fmi2SetRealInputDerivatives")
+        ok = self._accepts_rate[access.slots]
+        if not ok.all():
+            e = self.layout.elements[int(np.asarray(vrs)[~ok][0])]
+            raise InputError(e.name, "cannot be interpolated: no input derivative is accepted")
+        self.rates[access.slots] = values
+
+    def get_integer(self, vrs: Any) -> np.ndarray:
+        """Integer values."""
+        return self.ints[self._resolve(vrs, _INT, "fmi2GetInteger").slots]
+
+    def set_integer(self, vrs: Any, values: Any) -> None:
+        """Set Integer parameters or locals."""
+        access = self._resolve(vrs, _INT, "fmi2SetInteger")
+        self._check_settable(access, vrs, "fmi2SetInteger")
+        self.ints[access.slots] = values
+        self._after_set(access, vrs)
+
+    def get_boolean(self, vrs: Any) -> np.ndarray:
+        """Boolean values."""
+        return self.bools[self._resolve(vrs, _BOOL, "fmi2GetBoolean").slots]
+
+    def set_boolean(self, vrs: Any, values: Any) -> None:
+        """Set Boolean parameters."""
+        access = self._resolve(vrs, _BOOL, "fmi2SetBoolean")
+        self._check_settable(access, vrs, "fmi2SetBoolean")
+        self.bools[access.slots] = values
+        self._after_set(access, vrs)
+
+    def get_string(self, vrs: Any) -> list[str]:
+        """String values."""
+        return [self.strings[int(s)] for s in self._resolve(vrs, _STR, "fmi2GetString").slots]
+
+    def set_string(self, vrs: Any, values: Sequence[str]) -> None:
+        """Set String parameters."""
+        access = self._resolve(vrs, _STR, "fmi2SetString")
+        self._check_settable(access, vrs, "fmi2SetString")
+        for s, v in zip(access.slots, values, strict=True):
+            self.strings[int(s)] = str(v)
+        self._after_set(access, vrs)
+
+    # -- life cycle ----------------------------------------------------------------------------
+    def setup(self, start_time: float) -> None:
+        """fmi2SetupExperiment: the start time t0 [s]."""
+        self.start_time = float(start_time)
+
+    def check_parameters(self) -> None:
+        """Every parameter against its own spec, whether the active options use it or not."""
+        for e in self.layout.elements:
+            if e.var.causality == "parameter":
+                assert e.var.spec is not None
+                e.var.spec.check(self._element_value(e), e.name)
+
+    def ensure_core(self) -> Any:
+        """The core, built from the parameters when there is none (e.g. in initialisation)."""
+        if self.core is None:
+            self.core = self.make_core()
+            self.core_built()
+        return self.core
+
+    def initialize(self) -> None:
+        """fmi2ExitInitializationMode: check every parameter and build the core anew."""
+        self.check_parameters()
+        self.core = None
+        self._fresh = False
+        self.ensure_core()
+        self.refresh()
+        self.initialized = True
+
+    def refresh(self) -> None:
+        """Compute the outputs from the core and the inputs into the store."""
+        self.ensure_core()
+        for base, values in self.compute_outputs().items():
+            self.reals[self.layout.blocks[base][1]] = np.ravel(values)
+        self._fresh = True
+
+    def step(self, t: float, h: float) -> None:
+        """fmi2DoStep from t to t + h; the input derivatives are used and then cleared."""
+        if not self.initialized:
+            raise InputError("fmi2DoStep", "called before fmi2ExitInitializationMode")
+        try:
+            self.advance(float(t), float(h))
+        finally:
+            self.rates[:] = 0.0  # FMI: input derivatives hold for one step
+            self._fresh = False
+
+    # -- FMU state ------------------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """The whole state as JSON-able scalars plus numpy arrays (restorable bit-exactly)."""
+        snap = self.core.snapshot() if self.core is not None else {}
+        return {
+            "meta": {
+                "strings": list(self.strings),
+                "start_time": self.start_time,
+                "initialized": self.initialized,
+                "has_core": self.core is not None,
+                **self.extra_state(),
+            },
+            "arrays": {
+                "reals": self.reals.copy(),
+                "ints": self.ints.copy(),
+                "bools": self.bools.copy(),
+                "rates": self.rates.copy(),
+                **{f"core_{k}": v for k, v in snap.items()},
+            },
+        }
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Return to a state made by `get_state`, rebuilding the core from its parameters."""
+        meta, arrays = state["meta"], state["arrays"]
+        for name, store in (("reals", self.reals), ("ints", self.ints), ("bools", self.bools)):
+            if np.shape(arrays[name]) != store.shape:
+                raise InputError("state", f"holds {name} of shape {np.shape(arrays[name])}")
+        self.reals[:] = arrays["reals"]
+        self.ints[:] = arrays["ints"]
+        self.bools[:] = arrays["bools"]
+        self.rates[:] = arrays["rates"]
+        self.strings[:] = [str(s) for s in meta["strings"]]
+        self.start_time = float(meta["start_time"])
+        self.initialized = bool(meta["initialized"])
+        self.core = None
+        if meta["has_core"]:
+            self.core = self.make_core()
+            prefix = "core_"
+            self.core.restore(
+                {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+            )
+        self.after_restore(meta)
+        self._fresh = False
+
+    # -- what each model provides -----------------------------------------------------------------
+    @abstractmethod
+    def make_core(self) -> Any:
+        """Build the numerics core from the parameters (ConfigError names a bad one)."""
+
+    @abstractmethod
+    def compute_outputs(self) -> Mapping[str, Any]:
+        """{output base: values} at the current time and inputs."""
+
+    @abstractmethod
+    def advance(self, t: float, h: float) -> None:
+        """Advance the core from t to t + h with the current inputs and rates."""
+
+    def core_built(self) -> None:  # noqa: B027 (an optional hook)
+        """Called after `ensure_core` built a new core."""
+
+    def inputs_changed(self, bases: frozenset[str]) -> None:  # noqa: B027
+        """Called after inputs of these bases were set."""
+
+    def extra_state(self) -> dict[str, Any]:
+        """Model-specific JSON-able flags to keep in the FMU state."""
+        return {}
+
+    def after_restore(self, meta: Mapping[str, Any]) -> None:  # noqa: B027
+        """Model-specific work after a state was restored."""
+
+
+_DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}

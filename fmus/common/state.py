@@ -1,0 +1,34 @@
+"""FMU state serialisation: {"meta": JSON-able, "arrays": {name: ndarray}} as .npz bytes (no
+pickle), read back bit-exactly."""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any
+
+import numpy as np
+
+
+class FmuStateError(ValueError):
+    """A serialized FMU state cannot be read back."""
+
+
+def state_to_bytes(state: dict[str, Any]) -> bytes:
+    """Serialize {"meta": JSON-able, "arrays": {name: ndarray}} losslessly (npz, no pickle)."""
+    buf = io.BytesIO()
+    arrays = {f"a_{k}": np.asarray(v) for k, v in state.get("arrays", {}).items()}
+    meta = np.frombuffer(json.dumps(state.get("meta", {})).encode("utf-8"), dtype=np.uint8)
+    np.savez(buf, __meta__=meta, **arrays)
+    return buf.getvalue()
+
+
+def state_from_bytes(data: bytes) -> dict[str, Any]:
+    """Inverse of state_to_bytes; raises FmuStateError on anything it cannot read."""
+    try:
+        with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as npz:
+            meta = json.loads(npz["__meta__"].tobytes().decode("utf-8"))
+            arrays = {k[2:]: npz[k] for k in npz.files if k.startswith("a_")}
+    except (ValueError, OSError, KeyError, UnicodeDecodeError, EOFError) as exc:
+        raise FmuStateError(f"the serialized FMU state is unreadable: {exc}") from exc
+    return {"meta": meta, "arrays": arrays}

@@ -1,0 +1,115 @@
+"""The plant FMU's model: its variable table and the runtime around fmus.plant.core.
+
+Sizes: n agents (boxes) and K profile points, fixed at build time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+from fmus.common.model import INTERNAL, Dep, Model, Var, param
+from fmus.common.paper import paper_positions
+from fmus.plant.core import PlantCore
+from fmus.plant.params import PLANT_PARAMETERS, plant_config
+
+_AGENT = ("n",)
+
+VARIABLES: tuple[Var, ...] = (
+    *INTERNAL,
+    *(param(s) for s in PLANT_PARAMETERS),
+    Var(
+        "theta", "input", "position theta_i [m] (agent {i})", "m", shape=_AGENT,
+        doc="position θi of agent i, in [0, l] (outside: the part of the box inside acts; "
+        "warned once)",
+    ),
+    Var(
+        "theta_dot", "input", "velocity theta_i' [m/s] over the step (agent {i})", "m/s",
+        shape=_AGENT,
+        doc="θi' at the start of the step; inside it the box moves as θi + θi'·s (0 holds it)",
+    ),
+    Var(
+        "u", "input", "actuator signal u_i (agent {i})", shape=_AGENT, derivative=True,
+        doc="actuator signal ui, held over the step (or ramped with its input derivative)",
+    ),
+    Var(
+        "y", "output", "sensor reading y_{i} = int c(x; theta) w dx", shape=_AGENT,
+        depends=(Dep("theta"),), doc="sensor reading yi = ∫ b(x; θi) w dx", doc_unit="m·[w]",
+    ),
+    Var(
+        "w_minus", "output", "w(t, theta_{i} - eps)", shape=_AGENT, depends=(Dep("theta"),),
+        doc="w(t, θi − ε)", doc_unit="[w]",
+    ),
+    Var(
+        "w_plus", "output", "w(t, theta_{i} + eps)", shape=_AGENT, depends=(Dep("theta"),),
+        doc="w(t, θi + ε)", doc_unit="[w]",
+    ),
+    Var(
+        "w_norm", "output", "L2 norm of w(t, .) over [0, l]", doc="‖w(t, ·)‖ in L2(0, l)",
+        doc_unit="[w]·m^½",
+    ),
+    Var(
+        "w_profile", "output", "w(t, x_{i}), x_k = k l/(K+1)", shape=("K",),
+        doc="w(t, xk), xk = k·l/(K+1), k = 1..K", doc_unit="[w]",
+    ),
+)  # fmt: skip
+
+
+class PlantModel(Model):
+    """Delayed 1-D reaction–diffusion plant with n moving box actuators/sensors."""
+
+    kind = "plant"
+    summary = (
+        "w_t = a1 w_xx + a2 w + a3 w(t - tau(t)) + sum_i b(x; theta_i) u_i on [0, l], "
+        "Dirichlet ends (Jiang, Cui & Lou, IFAC 2014)"
+    )
+    variables: ClassVar[tuple[Var, ...]] = VARIABLES
+    feedthrough = frozenset({"theta"})
+
+    def __init__(self, sizes: Mapping[str, int], resources: Any = None) -> None:
+        super().__init__(sizes, resources)
+        self.block("theta")[:] = paper_positions(self.sizes["n"])
+        self._positions_stale = True
+
+    # -- parameters → validated config → core --------------------------------------------------
+    def make_core(self) -> PlantCore:
+        config = plant_config(self.parameters(), self.sizes["n"], self.sizes["K"], self.resources)
+        return PlantCore(config, self.start_time)
+
+    def core_built(self) -> None:
+        self._positions_stale = True
+
+    def inputs_changed(self, bases: frozenset[str]) -> None:
+        if "theta" in bases:
+            self._positions_stale = True
+
+    # -- outputs: at the boxes' current positions -------------------------------------------------
+    def compute_outputs(self) -> Mapping[str, Any]:
+        core = self.ensure_core()
+        if self._positions_stale:
+            self.warnings.extend(core.set_positions(self.block("theta")))
+            self._positions_stale = False
+        out = core.outputs()
+        return {
+            "y": out.y,
+            "w_minus": out.w_minus,
+            "w_plus": out.w_plus,
+            "w_norm": out.w_norm,
+            "w_profile": out.w_profile,
+        }
+
+    def advance(self, t: float, h: float) -> None:
+        u_rate = self.rates[self.layout.blocks["u"][1]]
+        self.warnings.extend(
+            self.core.step(
+                t, h, self.block("theta"), self.block("theta_dot"), self.block("u"), u_rate
+            )
+        )
+        # After the step the boxes are at θ + θ'·h until the master sets new positions.
+        self._positions_stale = False
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"positions_stale": self._positions_stale}
+
+    def after_restore(self, meta: Mapping[str, Any]) -> None:
+        self._positions_stale = bool(meta["positions_stale"])

@@ -1,0 +1,349 @@
+"""Scenario files (TOML): the plant, the agents, the master settings and named cases.
+
+    [scenario]    name, description
+    [master]      n_agents, profile_points, start_time, stop_time, step, scheme, interpolate,
+                  direct_substeps
+    [plant]       plant FMU parameters (fmus/plant/params.py)
+    [agents]      agents FMU parameters; per-agent ones as lists (m = [1, 1]) or one number for
+                  all, Gamma as a nested list
+    [cases.NAME]  description, and [cases.NAME.plant|agents|master] overriding the base
+    [report]      optional: how the report names and draws the cases (orchestrator/report)
+
+The file is read into a pydantic model (`ScenarioFile`): unknown keys are refused with their
+table, types, choices and bounds come from the FMUs' own parameter specs. Each case is then
+resolved into a frozen `Case` whose two configs are built (and so checked) once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import tomllib
+from pydantic import Field, StrictStr, ValidationError
+
+from fmus.agents.config import AgentsConfig
+from fmus.agents.params import AGENTS_PARAMETERS, agents_config
+from fmus.common import names
+from fmus.common.errors import ConfigError
+from fmus.common.params import ParamSpec, spec_table
+from fmus.plant.config import PlantConfig
+from fmus.plant.params import PLANT_PARAMETERS, plant_config
+from orchestrator.config.fields import Table, explain, table_model
+from orchestrator.config.report import Report
+from orchestrator.errors import UsageError
+
+SCHEMES = ("gauss-seidel", "jacobi")
+
+#: The master's settings, declared as the FMU parameters are (type, default, bounds).
+MASTER_SETTINGS: tuple[ParamSpec, ...] = (
+    ParamSpec("n_agents", 2, "number of agents n", meaning="the number of agents", ge=1, le=64),
+    ParamSpec(
+        "profile_points", 101, "profile points K", meaning="the number of profile points",
+        ge=1, le=2000,
+    ),
+    ParamSpec("start_time", 0.0, "start time t0 [s]", "s", "the start time"),
+    ParamSpec("stop_time", 20.0, "stop time [s]", "s", "the stop time"),
+    ParamSpec("step", 0.01, "communication step h [s]", "s", "the step", gt=0.0),
+    ParamSpec("scheme", "gauss-seidel", "coupling scheme", choices=SCHEMES),
+    ParamSpec("interpolate", True, "give the FMUs input derivatives"),
+    ParamSpec(
+        "direct_substeps", 8, "coupling substeps per step of the direct engine",
+        meaning="the number of direct substeps", ge=1, le=1000,
+    ),
+)  # fmt: skip
+
+#: Parameter specs by table kind, for the messages.
+SPECS: dict[str, dict[str, ParamSpec]] = {
+    "master": spec_table(MASTER_SETTINGS),
+    "plant": spec_table(PLANT_PARAMETERS),
+    "agents": spec_table(AGENTS_PARAMETERS),
+}
+
+
+class ScenarioError(UsageError):
+    """A scenario file is refused; the message names the table, the key and the reason."""
+
+    label = "scenario refused"
+
+
+@dataclass(frozen=True)
+class MasterSettings:
+    """Settings of the master algorithm; t = start_time + k·step, k = 0..n_steps."""
+
+    n_agents: int = 2
+    profile_points: int = 101
+    start_time: float = 0.0
+    stop_time: float = 20.0
+    step: float = 0.01
+    scheme: str = "gauss-seidel"
+    interpolate: bool = True
+    direct_substeps: int = 8
+
+    def __post_init__(self) -> None:
+        for spec in MASTER_SETTINGS:
+            object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        if self.stop_time <= self.start_time:
+            raise ConfigError(
+                "stop_time", f"= {self.stop_time:g} must be > start_time = {self.start_time:g}"
+            )
+        ratio = (self.stop_time - self.start_time) / self.step
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            raise ConfigError(
+                "step",
+                f"= {self.step:g} does not divide stop_time − start_time = "
+                f"{self.stop_time - self.start_time:g} into whole steps",
+            )
+
+    @property
+    def n_steps(self) -> int:
+        """Number of communication steps."""
+        return round((self.stop_time - self.start_time) / self.step)
+
+
+# -- the file's model ----------------------------------------------------------------------------
+MasterTable = table_model("MasterTable", MASTER_SETTINGS, "[master]: the master's settings.")
+PlantTable = table_model("PlantTable", PLANT_PARAMETERS, "[plant]: plant FMU parameters.")
+AgentsTable = table_model("AgentsTable", AGENTS_PARAMETERS, "[agents]: agents FMU parameters.")
+
+
+class ScenarioHead(Table):
+    """[scenario]: the scenario's name (default: the file's stem) and description."""
+
+    name: StrictStr | None = None
+    description: StrictStr = ""
+
+
+class CaseTable(Table):
+    """[cases.NAME]: a description and tables overriding the base ones."""
+
+    description: StrictStr = ""
+    master: MasterTable = Field(default_factory=MasterTable)  # type: ignore[valid-type]
+    plant: PlantTable = Field(default_factory=PlantTable)  # type: ignore[valid-type]
+    agents: AgentsTable = Field(default_factory=AgentsTable)  # type: ignore[valid-type]
+
+
+class ScenarioFile(Table):
+    """A whole scenario file."""
+
+    scenario: ScenarioHead = Field(default_factory=ScenarioHead)
+    master: MasterTable = Field(default_factory=MasterTable)  # type: ignore[valid-type]
+    plant: PlantTable = Field(default_factory=PlantTable)  # type: ignore[valid-type]
+    agents: AgentsTable = Field(default_factory=AgentsTable)  # type: ignore[valid-type]
+    cases: dict[str, CaseTable] = Field(default_factory=lambda: {"base": CaseTable()})
+    report: Report = Field(default_factory=Report)
+
+
+def _locate(loc: tuple[Any, ...]) -> tuple[str, str, tuple[Any, ...]]:
+    """(table as written, table kind, rest) of an error location in a ScenarioFile."""
+    if loc and loc[0] == "cases":
+        if len(loc) > 3 and loc[2] in ("master", "plant", "agents"):
+            return f"cases.{loc[1]}.{loc[2]}", str(loc[2]), loc[3:]
+        if len(loc) > 2:
+            return f"cases.{loc[1]}", "case", loc[2:]
+        return "cases", "cases", loc[1:]
+    if len(loc) <= 1:
+        return "", "", loc
+    return str(loc[0]), str(loc[0]), loc[1:]
+
+
+def explicit(table: Any) -> dict[str, Any]:
+    """The keys a table of the file sets (not the defaults)."""
+    return table.model_dump(exclude_unset=True)
+
+
+# -- cases -----------------------------------------------------------------------------------------
+def expand_agents(table: Mapping[str, Any], n: int, where: str) -> dict[str, Any]:
+    """Per-agent values (a list, or one value for all) → name[i]; Gamma's nested list →
+    Gamma[i,j]; ScenarioError when a list does not fit n."""
+    out: dict[str, Any] = {}
+    specs = SPECS["agents"]
+    for key, value in table.items():
+        spec = specs.get(key)
+        if spec is None or not spec.shape:
+            out[key] = value
+        elif len(spec.shape) == 1:
+            values = value if isinstance(value, list) else [value] * n
+            if len(values) != n:
+                raise ScenarioError(
+                    f"[{where}] {key}: has {len(values)} entries but n_agents = {n}"
+                )
+            out.update(zip(names.indexed(key, n), values, strict=True))
+        else:
+            if not (
+                isinstance(value, list)
+                and len(value) == n
+                and all(isinstance(r, list) and len(r) == n for r in value)
+            ):
+                raise ScenarioError(f"[{where}] {key}: must be an {n}×{n} nested list")
+            flat = [v for row in value for v in row]
+            out.update(zip(names.elements(key, (n, n)), flat, strict=True))
+    return out
+
+
+def full_parameters(
+    specs: tuple[ParamSpec, ...], sizes: Mapping[str, int], values: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Every element of a parameter table by FMI name: the defaults, then `values` (already
+    expanded to FMI names), each checked against its spec."""
+    by_base = spec_table(specs)
+    out: dict[str, Any] = {}
+    for spec in specs:
+        default = spec.default_array(sizes)
+        elements = names.elements(spec.name, tuple(sizes[s] for s in spec.shape))
+        flat = [default] if not spec.shape else [v for v in _flatten(default)]
+        out.update(zip(elements, flat, strict=True))
+    for key, value in values.items():
+        if key not in out:
+            raise ConfigError(key, "is not a known parameter")
+        out[key] = by_base[names.split(key)[0]].check(value, key)
+    return out
+
+
+def _flatten(value: Any) -> list[Any]:
+    if isinstance(value, list):
+        return [v for item in value for v in _flatten(item)]
+    return [value]
+
+
+@dataclass(frozen=True)
+class Case:
+    """One fully resolved, validated case of a scenario.
+
+    `plant` and `agents` hold every parameter of each FMU by FMI name (defaults included);
+    `base_dir` is the scenario's folder, against which relative table paths resolve.
+    """
+
+    name: str
+    description: str
+    master: MasterSettings
+    plant: dict[str, Any]
+    agents: dict[str, Any]
+    base_dir: Path | None = None
+
+    @cached_property
+    def plant_config(self) -> PlantConfig:
+        """The plant's config (built once per case)."""
+        m = self.master
+        return plant_config(self.plant, m.n_agents, m.profile_points, self.base_dir)
+
+    @cached_property
+    def agents_config(self) -> AgentsConfig:
+        """The agents' config (built once per case)."""
+        return agents_config(self.agents, self.master.n_agents)
+
+    def parameters(self, slave: str) -> dict[str, Any]:
+        """What a slave is given: its parameters, table paths made absolute (so an FMU, which
+        resolves relative paths against its own resources, reads the scenario's file)."""
+        params = dict(self.plant if slave == "plant" else self.agents)
+        table = params.get("history_table")
+        if table and self.base_dir is not None and not Path(table).is_absolute():
+            params["history_table"] = str((self.base_dir / table).resolve())
+        return params
+
+
+def resolve_case(
+    name: str,
+    description: str,
+    master: Mapping[str, Any],
+    plant: Mapping[str, Any],
+    agents: Mapping[str, Any],
+    base_dir: Path | None,
+) -> Case:
+    """A Case from its tables as the file gives them (before agents expansion); both configs
+    are built here, so every cross-parameter rule (2ε < l, Γ symmetric, …) is checked."""
+    try:
+        settings = MasterSettings(**master)
+    except ConfigError as exc:
+        raise ScenarioError(f"case {name!r}: [master] {exc}") from exc
+    except TypeError as exc:  # an unknown setting, from a caller that did not validate
+        raise ScenarioError(f"case {name!r}: [master] {exc}") from exc
+    n, k = settings.n_agents, settings.profile_points
+    try:
+        plant_params = full_parameters(PLANT_PARAMETERS, {"n": n, "K": k}, plant)
+        plant_config(plant_params, n, k, base_dir)
+    except ConfigError as exc:
+        raise ScenarioError(f"case {name!r}: [plant] {exc}") from exc
+    try:
+        flat = expand_agents(agents, n, "agents")
+        agents_params = full_parameters(AGENTS_PARAMETERS, {"n": n}, flat)
+        agents_config(agents_params, n)
+    except ConfigError as exc:
+        raise ScenarioError(f"case {name!r}: [agents] {exc}") from exc
+    return Case(name, description, settings, plant_params, agents_params, base_dir)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded scenario file: its cases in file order."""
+
+    name: str
+    description: str
+    path: Path
+    cases: dict[str, Case]
+    #: Each case's tables as written (base tables with the case's overrides, not yet resolved):
+    #: {"master": {...}, "plant": {...}, "agents": {...}}, for tools that change some values
+    #: and resolve the case again (parameter sweeps).
+    tables: dict[str, dict[str, dict[str, Any]]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+    #: the file's [report] table: how the report names, compares and draws the cases
+    report: Report = field(default_factory=Report, repr=False, compare=False)
+
+    def case(self, name: str) -> Case:
+        """The case `name`, or ScenarioError listing the cases there are."""
+        if name not in self.cases:
+            raise ScenarioError(
+                f"{self.path.name}: no case {name!r}; cases are {', '.join(self.cases)}"
+            )
+        return self.cases[name]
+
+
+def read_toml(path: Path, kind: str, error: type[ValueError]) -> dict[str, Any]:
+    """The TOML file's tables, or `error` saying the file is missing or not TOML."""
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise error(f"{kind} file {str(path)!r} does not exist") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path.name}: not valid TOML: {exc}") from exc
+
+
+#: The keys each kind of table allows, for the messages.
+ALLOWED: dict[str, tuple[str, ...]] = {
+    "": tuple(ScenarioFile.model_fields),
+    "scenario": tuple(ScenarioHead.model_fields),
+    "case": tuple(CaseTable.model_fields),
+    **{kind: tuple(specs) for kind, specs in SPECS.items()},
+}
+
+
+def parse_scenario(data: Mapping[str, Any]) -> ScenarioFile:
+    """The file's model, or ScenarioError naming the first key refused."""
+    try:
+        return ScenarioFile.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(explain(exc, _locate, SPECS, ALLOWED)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; every case is resolved and checked."""
+    path = Path(path)
+    data = parse_scenario(read_toml(path, "scenario", ScenarioError))
+    base = {t: explicit(getattr(data, t)) for t in ("master", "plant", "agents")}
+    if not data.cases:
+        raise ScenarioError(f"{path.name}: [cases] is empty")
+    cases: dict[str, Case] = {}
+    tables: dict[str, dict[str, dict[str, Any]]] = {}
+    for case_name, case in data.cases.items():
+        t = {k: {**base[k], **explicit(getattr(case, k))} for k in base}
+        tables[case_name] = t
+        cases[case_name] = resolve_case(
+            case_name, case.description, t["master"], t["plant"], t["agents"], path.parent
+        )
+    head = data.scenario
+    return Scenario(head.name or path.stem, head.description, path, cases, tables, data.report)

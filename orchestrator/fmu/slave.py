@@ -1,0 +1,244 @@
+"""The fmpy layer: one adapter over fmpy's FMU2Slave that loads an FMU, addresses its variables
+by name, keeps its log, and answers the master's Slave calls.
+
+Value references are looked up once per list of names; every FMI call goes through `call`,
+which turns a failure into an FmuError carrying the FMU's own messages for that call.
+"""
+
+from __future__ import annotations
+
+import itertools
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from ctypes import byref, c_void_p
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.logging import addLoggerProxy
+
+from fmus.common import names as fmi_names
+from orchestrator.errors import CoSimError
+
+_KEYS = itertools.count(1)
+_LIVE: dict[int, FmuSlave] = {}
+
+
+def _dispatch(env, instance, status, category, message) -> None:
+    """The one logger given to fmpy's proxy: hands each message to the instance it came from."""
+    target = _LIVE.get(int(env or 0))
+    if target is not None:
+        target._on_log(instance, status, category, message)
+
+
+_DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
+
+
+class FmuError(CoSimError):
+    """An FMI call failed; carries the status and the FMU's own log messages for that call."""
+
+
+@dataclass(frozen=True)
+class LogRecord:
+    """One message an FMU logged."""
+
+    instance: str
+    status: int
+    category: str
+    message: str
+
+
+LogSink = Callable[[LogRecord], None]
+
+
+class FmuSlave:
+    """An instantiated co-simulation FMU with its value references and its log.
+
+    With `unzip_dir` an existing extraction of the FMU is used (and kept when the slave is
+    freed); without it the FMU is extracted into a temporary folder removed on free. `sink`
+    gets each message as the FMU logs it (e.g. to show it to the user).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        name: str,
+        sink: LogSink | None = None,
+        unzip_dir: Path | None = None,
+        logging_on: bool = True,
+    ) -> None:
+        self.path = Path(path)
+        self.name = self.instance_name = name
+        self.sink = sink
+        self.log: list[LogRecord] = []
+        self.call_seconds = 0.0
+        self.md = read_model_description(str(self.path))
+        self._own_dir = unzip_dir is None
+        self.unzip_dir = Path(
+            extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="dps_fmu_"))
+            if unzip_dir is None
+            else unzip_dir
+        )
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.n_agents = len(self.names("theta"))
+        self._vrs: dict[tuple[str, ...], list[int]] = {}
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = _DISPATCH
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        # fmpy's logger proxy keeps one Python logger for the whole process, so every instance
+        # registers the same dispatcher and is told apart by its componentEnvironment.
+        self._key = next(_KEYS)
+        _LIVE[self._key] = self
+        self._callbacks.componentEnvironment = c_void_p(self._key)
+        addLoggerProxy(byref(self._callbacks))
+        self.slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=str(self.unzip_dir),
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        self._mark = 0
+        try:
+            self.call(
+                "fmi2Instantiate",
+                lambda: self.slave.instantiate(callbacks=self._callbacks, loggingOn=logging_on),
+            )
+        except BaseException:
+            self._release()
+            raise
+
+    # -- the log --------------------------------------------------------------------------------
+    def _on_log(self, instance, status, category, message) -> None:
+        record = LogRecord(
+            instance=(instance or b"").decode("utf-8", "replace"),
+            status=int(status),
+            category=(category or b"").decode("utf-8", "replace"),
+            message=(message or b"").decode("utf-8", "replace"),
+        )
+        self.log.append(record)
+        if self.sink is not None:
+            self.sink(record)
+
+    def messages_since_mark(self) -> list[str]:
+        """Messages logged since the last FMI call began."""
+        return [r.message for r in self.log[self._mark :]]
+
+    def call(self, name: str, fn: Callable[[], Any]) -> Any:
+        """Run one FMI call; raise FmuError with the FMU's messages if fmpy reports a failure."""
+        self._mark = len(self.log)
+        t0 = time.perf_counter()
+        try:
+            return fn()
+        except FMICallException as exc:
+            raise FmuError(self.name, name, int(exc.status), self.messages_since_mark()) from exc
+        except Exception as exc:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
+            raise FmuError(self.name, name, 3, self.messages_since_mark() or [str(exc)]) from exc
+        finally:
+            self.call_seconds += time.perf_counter() - t0
+
+    # -- names ------------------------------------------------------------------------------------
+    def names(self, prefix: str) -> list[str]:
+        """Structured names `prefix[1]`, `prefix[2]`, … in index order."""
+        out = [n for n in self.vr if fmi_names.split(n)[0] == prefix and "[" in n]
+        return sorted(out, key=fmi_names.sort_key)
+
+    def _refs(self, names: tuple[str, ...]) -> list[int]:
+        refs = self._vrs.get(names)
+        if refs is None:
+            missing = [n for n in names if n not in self.vr]
+            if missing:
+                raise FmuError(
+                    self.name, "lookup", 3, [f"{self.name} has no variable {missing[0]!r}"]
+                )
+            refs = self._vrs[names] = [self.vr[n] for n in names]
+        return refs
+
+    # -- typed access by name ---------------------------------------------------------------------
+    def set_values(self, values: Mapping[str, Any]) -> None:
+        """Set variables by name, one call per FMI type."""
+        unknown = [k for k in values if k not in self.variables]
+        if unknown:
+            raise FmuError(self.name, "set", 3, [f"{self.name} has no variable {unknown[0]!r}"])
+        by_type: dict[str, dict[str, Any]] = {}
+        for k, v in values.items():
+            by_type.setdefault(self.variables[k].type, {})[k] = v
+        for kind, convert, setter in (
+            ("Real", float, self.slave.setReal),
+            ("Integer", int, self.slave.setInteger),
+            ("Boolean", bool, self.slave.setBoolean),
+            ("String", str, self.slave.setString),
+        ):
+            group = by_type.get(kind)
+            if group:
+                refs = [self.vr[k] for k in group]
+                vals = [convert(v) for v in group.values()]
+                self.call(f"fmi2Set{kind}", lambda s=setter, r=refs, v=vals: s(r, v))
+
+    # -- the master's Slave calls ------------------------------------------------------------------
+    @property
+    def can_interpolate(self) -> bool:
+        """canInterpolateInputs of the FMU's CoSimulation element."""
+        return bool(self.md.coSimulation.canInterpolateInputs)
+
+    def setup(self, start_time: float) -> None:
+        self.call("fmi2SetupExperiment", lambda: self.slave.setupExperiment(startTime=start_time))
+        self.call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+
+    def set_parameters(self, values: Mapping[str, Any]) -> None:
+        self.set_values(values)
+
+    def exit_initialization(self) -> None:
+        self.call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+
+    def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None:
+        refs = self._refs(names)
+        vals = [float(v) for v in values]
+        self.call("fmi2SetReal", lambda: self.slave.setReal(refs, vals))
+
+    def get(self, names: tuple[str, ...]) -> np.ndarray:
+        refs = self._refs(names)
+        return np.array(self.call("fmi2GetReal", lambda: self.slave.getReal(refs)))
+
+    def set_rates(self, names: tuple[str, ...], values: np.ndarray) -> None:
+        refs = self._refs(names)
+        vals = [float(v) for v in values]
+        self.call(
+            "fmi2SetRealInputDerivatives",
+            lambda: self.slave.setRealInputDerivatives(refs, [1] * len(refs), vals),
+        )
+
+    def do_step(self, t: float, h: float) -> None:
+        self.call("fmi2DoStep", lambda: self.slave.doStep(t, h))
+
+    def finish(self) -> None:
+        """fmi2Terminate, then free the instance (even when terminate fails)."""
+        try:
+            self.call("fmi2Terminate", self.slave.terminate)
+        finally:
+            self.free()
+
+    def free(self) -> None:
+        """Free the instance and, when we extracted it, remove the unzipped folder."""
+        try:
+            self.slave.freeInstance()
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        _LIVE.pop(self._key, None)
+        if self._own_dir:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)

@@ -1,0 +1,234 @@
+"""The master algorithm, in libcosim's roles: an execution that owns the slaves, their coupling
+and the clock, an algorithm that orders the calls of one step, observers that record, and
+manipulators that inject changes. The loop never knows what is recorded or injected.
+
+Time is a step counter: t_k = t0 + k·h.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from orchestrator.errors import CoSimError
+from orchestrator.run.coupling import Coupling, Link
+
+
+class Slave(Protocol):
+    """The calls the master makes, by FMI variable name."""
+
+    name: str
+    n_agents: int
+    call_seconds: float
+    can_interpolate: bool
+
+    def setup(self, start_time: float) -> None: ...
+    def exit_initialization(self) -> None: ...
+    def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None: ...
+    def set_parameters(self, values: Mapping[str, object]) -> None: ...
+    def get(self, names: tuple[str, ...]) -> np.ndarray: ...
+    def set_rates(self, names: tuple[str, ...], values: np.ndarray) -> None: ...
+    def do_step(self, t: float, h: float) -> None: ...
+    def finish(self) -> None: ...
+
+
+class Observer(Protocol):
+    """Watches the execution; never changes it."""
+
+    def started(self, execution: Execution) -> None: ...
+    def stepped(self, execution: Execution, k: int) -> None: ...
+    def finished(self, execution: Execution, error: CoSimError | None) -> None: ...
+
+
+class Manipulator(Protocol):
+    """Changes inputs or parameters at chosen steps, before the algorithm runs them."""
+
+    def before_step(self, execution: Execution, k: int) -> None: ...
+
+
+@dataclass
+class SetValue:
+    """Manipulator: from the first step with t ≥ at_time on, set `variable` of `slave`."""
+
+    slave: str
+    variable: str
+    value: float
+    at_time: float
+    done: bool = False
+
+    def before_step(self, execution: Execution, k: int) -> None:
+        if not self.done and execution.time(k) >= self.at_time - 1e-12:
+            execution.slaves[self.slave].set((self.variable,), [self.value])
+            self.done = True
+
+
+class Algorithm(Protocol):
+    """Orders the calls of one communication step."""
+
+    name: str
+
+    def step(self, execution: Execution, k: int) -> None: ...
+
+
+class GaussSeidel:
+    """The slaves step one after the other in the coupling's order (the plant first); each gets
+    the fresh outputs of those that stepped before it.
+
+    With `interpolate` (where the FMUs can interpolate inputs), the master also gives input
+    derivatives: inputs fed by a slave that has not stepped yet ramp with the slope of their
+    last two values (the plant's u), inputs fed by one that has rise linearly from their value
+    at t to the fresh value at t + h (the agents' y and w±) instead of holding it. The coupling
+    error then drops from O(h) to O(h²).
+    """
+
+    name = "gauss-seidel"
+
+    def __init__(self, interpolate: bool = True) -> None:
+        self.interpolate = interpolate
+
+    def step(self, execution: Execution, k: int) -> None:
+        t, h = execution.time(k), execution.step_size
+        stepped: set[str] = set()
+        for name in execution.coupling.order:
+            slave = execution.slaves[name]
+            interpolate = self.interpolate and slave.can_interpolate
+            for link in execution.coupling.into(name):
+                if link.src in stepped:
+                    if interpolate and link.derivative:
+                        execution.ramp(link)
+                    else:
+                        execution.transfer(link)
+                elif interpolate and link.derivative:
+                    execution.extrapolate(link)
+            slave.do_step(t, h)
+            stepped.add(name)
+        execution.exchange()
+
+
+class Jacobi:
+    """Every slave steps from the values at t; they exchange at t + h.
+
+    With `interpolate`, each FMU's inputs ramp with the slope of their last two values.
+    """
+
+    name = "jacobi"
+
+    def __init__(self, interpolate: bool = True) -> None:
+        self.interpolate = interpolate
+
+    def step(self, execution: Execution, k: int) -> None:
+        t, h = execution.time(k), execution.step_size
+        for name in execution.coupling.order:
+            if self.interpolate and execution.slaves[name].can_interpolate:
+                for link in execution.coupling.into(name):
+                    if link.derivative:
+                        execution.extrapolate(link)
+        for name in execution.coupling.order:
+            execution.slaves[name].do_step(t, h)
+        execution.exchange()
+
+
+#: The algorithms by the scenario's `scheme`.
+ALGORITHMS: dict[str, type[GaussSeidel] | type[Jacobi]] = {
+    GaussSeidel.name: GaussSeidel,
+    Jacobi.name: Jacobi,
+}
+
+
+@dataclass
+class Execution:
+    """Owns the slaves, their coupling and the clock; runs initialisation, then n_steps of the
+    algorithm."""
+
+    slaves: dict[str, Slave]
+    coupling: Coupling
+    start_time: float
+    step_size: float
+    n_steps: int
+    algorithm: Algorithm
+    observers: list[Observer] = field(default_factory=list)
+    manipulators: list[Manipulator] = field(default_factory=list)
+    steps_done: int = 0
+    wall_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.coupling = self.coupling.fresh()
+
+    def time(self, k: int) -> float:
+        """t_k = t0 + k·h [s]."""
+        return self.start_time + k * self.step_size
+
+    # -- moving values along a link --------------------------------------------------------------
+    def transfer(self, link: Link) -> np.ndarray:
+        """Copy the source outputs to the destination inputs; returns the values."""
+        values = self.slaves[link.src].get(link.src_names)
+        self.slaves[link.dst].set(link.dst_names, values)
+        link.remember(values)
+        return values
+
+    def extrapolate(self, link: Link) -> None:
+        """Give the destination inputs the slope of the last two transferred values (a
+        second-order extrapolation over the coming step; zero before two exchanges differ)."""
+        assert link.last is not None and link.previous is not None
+        self.slaves[link.dst].set_rates(
+            link.dst_names, (link.last - link.previous) / self.step_size
+        )
+
+    def ramp(self, link: Link) -> None:
+        """Keep the destination inputs at their last values and give them the slope to the
+        source's outputs now, over h (fmi2SetRealInputDerivatives: a first-order hold)."""
+        assert link.last is not None
+        values = self.slaves[link.src].get(link.src_names)
+        self.slaves[link.dst].set_rates(link.dst_names, (values - link.last) / self.step_size)
+
+    def exchange(self) -> None:
+        """Every link, in the order of the direct feedthroughs (θ → y, w± → u)."""
+        for link in self.coupling.links:
+            self.transfer(link)
+
+    def initialize(self, max_passes: int = 10) -> None:
+        """Exchange in initialisation mode until the t0 outputs stop changing, then leave it."""
+        previous = None
+        for _ in range(max_passes):
+            self.exchange()
+            now = np.concatenate([self.slaves[k.src].get(k.src_names) for k in self.coupling.links])
+            if previous is not None and np.array_equal(now, previous):
+                break
+            previous = now
+        else:
+            raise CoSimError(
+                "master",
+                "initialisation",
+                3,
+                [f"outputs still change after {max_passes} exchanges"],
+            )
+        for slave in self.slaves.values():
+            slave.exit_initialization()
+        # Leaving initialisation may rebuild a core: exchange once more at t0.
+        self.exchange()
+
+    def run(self) -> CoSimError | None:
+        """Initialise and step; on a CoSimError stop there and return it (observers keep data)."""
+        t0 = time.perf_counter()
+        error: CoSimError | None = None
+        try:
+            self.initialize()
+            for obs in self.observers:
+                obs.started(self)
+            for k in range(self.n_steps):
+                for man in self.manipulators:
+                    man.before_step(self, k)
+                self.algorithm.step(self, k)
+                self.steps_done = k + 1
+                for obs in self.observers:
+                    obs.stepped(self, k + 1)
+        except CoSimError as exc:
+            error = exc
+        self.wall_seconds = time.perf_counter() - t0
+        for obs in self.observers:
+            obs.finished(self, error)
+        return error
