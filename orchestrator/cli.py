@@ -12,6 +12,7 @@ import shutil
 import sys
 from enum import StrEnum
 from pathlib import Path
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -41,6 +42,11 @@ STATUS_WORD = {0: "info", 1: "warning", 2: "discard", 3: "error", 4: "fatal"}
 
 
 Cost = StrEnum("Cost", {k: k for k in COSTS})  # type: ignore[misc]
+
+# The arguments and options several commands share, declared once.
+ScenarioFile = Annotated[Path, typer.Argument(help="scenario TOML file")]
+FmuDir = Annotated[Path, typer.Option("--fmus", help="where the FMUs are built")]
+OutDir = Annotated[Path | None, typer.Option("--out", help="output folder (default: see above)")]
 
 
 def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
@@ -103,17 +109,18 @@ def build(
 
 @app.command()
 def run(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: ScenarioFile,
     case: list[str] = typer.Option(None, "--case", help="case to run (repeat; default: all)"),
-    out: Path = typer.Option(None, "--out", help="results folder (default results/<scenario>)"),
+    out: OutDir = None,
     engine: Engine = typer.Option(
         Engine.fmi, "--engine", help="fmi (the FMUs through fmpy) or direct"
     ),
-    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    fmus: FmuDir = DEFAULT_FMUS,
     figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
     verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
-    """Run a scenario's cases; write results.csv per case, summary.json/.md and figures."""
+    """Run a scenario's cases; write results.csv per case, summary.json/.md and figures
+    (into --out, default results/<scenario>)."""
     from orchestrator.config.scenario import load_scenario
     from orchestrator.report.summary import summary_dict, write_summary
     from orchestrator.run.runner import run_scenario
@@ -216,18 +223,17 @@ def docs(
 
 @app.command()
 def analyze(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: ScenarioFile,
     case: str = typer.Option(..., "--case", help="the case to analyse"),
-    out: Path = typer.Option(
-        None, "--out", help="folder (default results/<scenario>/analysis/<case>)"
-    ),
+    out: OutDir = None,
     engine: Engine = typer.Option(
         Engine.direct, "--engine", help="engine for the trajectory: direct or fmi"
     ),
-    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    fmus: FmuDir = DEFAULT_FMUS,
     grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
 ) -> None:
-    """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map."""
+    """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map
+    (into --out, default results/<scenario>/analysis/<case>)."""
     from orchestrator.config.scenario import load_scenario
     from orchestrator.report.analysis import analyze_case
     from orchestrator.run.runner import fmus_for, run_case
@@ -296,12 +302,12 @@ def sweep(
         "--workers",
         help="local worker processes (default: one per core); with --scheduler, wait for this many",
     ),
-    out: Path = typer.Option(None, "--out", help="results folder (default results/sweeps/<name>)"),
+    out: OutDir = None,
     resume: bool = typer.Option(False, "--resume", help="skip the runs whose manifest row is ok"),
     cost: Cost = typer.Option(
         None, "--cost", help="the cost runs are ranked by (default: the file's, else int_w2)"
     ),
-    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    fmus: FmuDir = DEFAULT_FMUS,
     recycle: int = typer.Option(
         100, "--recycle", help="replace each worker process after this many runs (0: never)"
     ),
@@ -312,7 +318,8 @@ def sweep(
         "master.stop_time=5",
     ),
 ) -> None:
-    """Run a parameter study: every sample of the design is one run on a dask worker."""
+    """Run a parameter study: every sample of the design is one run on a dask worker (into
+    --out, default results/sweeps/<name>)."""
     import tomllib
 
     from orchestrator.sweep import load_sweep, run_sweep
@@ -400,14 +407,13 @@ def sweep(
 
 @app.command()
 def export(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: ScenarioFile,
     case: str = typer.Option(..., "--case", help="the case to export"),
-    out: Path = typer.Option(
-        None, "--out", help="folder (default results/<scenario>/export/<case>)"
-    ),
-    fmus: Path = typer.Option(DEFAULT_FMUS, "--fmus", help="where the FMUs are built"),
+    out: OutDir = None,
+    fmus: FmuDir = DEFAULT_FMUS,
 ) -> None:
-    """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim)."""
+    """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim),
+    into --out (default results/<scenario>/export/<case>)."""
     from orchestrator.config.scenario import load_scenario
     from orchestrator.export.systems import export_case
     from orchestrator.run.runner import fmus_for

@@ -7,9 +7,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from fmus.agents.config import LAWS, AgentsConfig, paper_gamma
-from fmus.common import names
 from fmus.common.paper import paper_positions
-from fmus.common.params import ParamSpec
+from fmus.common.params import ParamSpec, structured
 
 _D = AgentsConfig()
 
@@ -89,30 +88,5 @@ AGENTS_PARAMETERS: tuple[ParamSpec, ...] = (
 def agents_config(q: Mapping[str, Any], n: int) -> AgentsConfig:
     """The AgentsConfig of a full parameter mapping (FMI names) for n agents; every element is
     checked against its spec first. The one place an AgentsConfig is built."""
-    for spec in AGENTS_PARAMETERS:
-        for name in names.elements(spec.name, tuple(n for _ in spec.shape)):
-            spec.check(q[name], name)
-
-    def per_agent(name: str) -> tuple[float, ...]:
-        return tuple(q[e] for e in names.indexed(name, n))
-
-    return AgentsConfig(
-        n_agents=n,
-        law=q["law"],
-        p=q["p"],
-        m=per_agent("m"),
-        k=per_agent("k"),
-        d=per_agent("d"),
-        eps=q["eps"],
-        l=q["l"],
-        R=q["R"],
-        gamma=tuple(
-            tuple(q[names.element("Gamma", (i + 1, j + 1))] for j in range(n)) for i in range(n)
-        ),
-        r=per_agent("r"),
-        theta0=per_agent("theta0"),
-        theta_dot0=per_agent("theta_dot0"),
-        v_max=q["v_max"],
-        f_max=q["f_max"],
-        dt_max=q["dt_max"],
-    )
+    v = structured(q, AGENTS_PARAMETERS, {"n": n})
+    return AgentsConfig(n_agents=n, gamma=v.pop("Gamma"), **v)

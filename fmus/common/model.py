@@ -363,6 +363,17 @@ class Model(ABC):
     def _input_bases(self) -> frozenset[str]:
         return frozenset(v.name for v in self.variables if v.causality == "input")
 
+    def _set(self, vrs: Any, values: Any, type_index: int) -> None:
+        call = f"fmi2Set{TYPES[type_index]}"
+        access = self._resolve(vrs, type_index, call)
+        self._check_settable(access, vrs, call)
+        if type_index == _STR:
+            for slot, v in zip(access.slots, values, strict=True):
+                self.strings[int(slot)] = str(v)
+        else:
+            self._store(TYPES[type_index])[access.slots] = values
+        self._after_set(access, vrs)
+
     def get_real(self, vrs: Any) -> np.ndarray:
         """Real values at the value references `vrs` (outputs refreshed first if stale)."""
         access = self._resolve(vrs, _REAL, "fmi2GetReal")
@@ -372,10 +383,7 @@ class Model(ABC):
 
     def set_real(self, vrs: Any, values: Any) -> None:
         """Set Real parameters or inputs."""
-        access = self._resolve(vrs, _REAL, "fmi2SetReal")
-        self._check_settable(access, vrs, "fmi2SetReal")
-        self.reals[access.slots] = values
-        self._after_set(access, vrs)
+        self._set(vrs, values, _REAL)
 
     def set_real_input_derivatives(self, vrs: Any, values: Any) -> None:
         """First time derivatives of Real inputs, for the next step only."""
@@ -392,10 +400,7 @@ class Model(ABC):
 
     def set_integer(self, vrs: Any, values: Any) -> None:
         """Set Integer parameters or locals."""
-        access = self._resolve(vrs, _INT, "fmi2SetInteger")
-        self._check_settable(access, vrs, "fmi2SetInteger")
-        self.ints[access.slots] = values
-        self._after_set(access, vrs)
+        self._set(vrs, values, _INT)
 
     def get_boolean(self, vrs: Any) -> np.ndarray:
         """Boolean values."""
@@ -403,10 +408,7 @@ class Model(ABC):
 
     def set_boolean(self, vrs: Any, values: Any) -> None:
         """Set Boolean parameters."""
-        access = self._resolve(vrs, _BOOL, "fmi2SetBoolean")
-        self._check_settable(access, vrs, "fmi2SetBoolean")
-        self.bools[access.slots] = values
-        self._after_set(access, vrs)
+        self._set(vrs, values, _BOOL)
 
     def get_string(self, vrs: Any) -> list[str]:
         """String values."""
@@ -414,11 +416,7 @@ class Model(ABC):
 
     def set_string(self, vrs: Any, values: Sequence[str]) -> None:
         """Set String parameters."""
-        access = self._resolve(vrs, _STR, "fmi2SetString")
-        self._check_settable(access, vrs, "fmi2SetString")
-        for s, v in zip(access.slots, values, strict=True):
-            self.strings[int(s)] = str(v)
-        self._after_set(access, vrs)
+        self._set(vrs, values, _STR)
 
     # -- life cycle ----------------------------------------------------------------------------
     def setup(self, start_time: float) -> None:

@@ -137,6 +137,28 @@ def _g(x: float | None) -> str:
     return "∞" if x is not None and math.isinf(x) else f"{x:g}"
 
 
+def structured(
+    q: Mapping[str, Any], specs: tuple[ParamSpec, ...], sizes: Mapping[str, int]
+) -> dict[str, Any]:
+    """{spec name: value} from a flat mapping by FMI name, every element checked against its
+    spec: a scalar, a tuple per agent (name[i]) or a tuple of rows (name[i,j])."""
+    from fmus.common import names
+
+    out: dict[str, Any] = {}
+    for spec in specs:
+        dims = tuple(sizes[s] for s in spec.shape)
+        values = [spec.check(q[e], e) for e in names.elements(spec.name, dims)]
+        if not dims:
+            out[spec.name] = values[0]
+        elif len(dims) == 1:
+            out[spec.name] = tuple(values)
+        else:
+            out[spec.name] = tuple(
+                tuple(values[i * dims[1] : (i + 1) * dims[1]]) for i in range(dims[0])
+            )
+    return out
+
+
 def spec_table(specs: tuple[ParamSpec, ...]) -> dict[str, ParamSpec]:
     """{name: spec}, refusing a name declared twice."""
     table: dict[str, ParamSpec] = {}

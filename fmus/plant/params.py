@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from fmus.common.errors import ConfigError
-from fmus.common.params import ParamSpec
+from fmus.common.params import ParamSpec, structured
 from fmus.plant.config import MAX_CELLS, SENSOR_MODELS, PlantConfig
 from fmus.plant.delay import (
     DELAY_KINDS,
@@ -150,21 +150,13 @@ def plant_config(
 ) -> PlantConfig:
     """The PlantConfig of a full, spec-checked parameter mapping (FMI names); a relative
     history_table resolves against `base`. The one place a PlantConfig is built."""
-    for spec in PLANT_PARAMETERS:
-        spec.check(q[spec.name])
+    v = structured(q, PLANT_PARAMETERS, {"n": n_agents, "K": n_profile})
     # A tau_table is checked whatever the profile: every parameter against its own bounds.
-    TableDelay(*parse_table("tau_table", q["tau_table"]))
+    TableDelay(*parse_table("tau_table", v["tau_table"]))
     return PlantConfig(
         n_agents=n_agents,
-        l=q["l"],
-        a1=q["a1"],
-        a2=q["a2"],
-        a3=q["a3"],
-        eps=q["eps"],
-        delay=_delay(q),
-        history=_history(q, base),
-        n_cells=q["n_cells"],
-        dt_max=q["dt_max"],
-        sensor=q["sensor"],
         n_profile=n_profile,
+        delay=_delay(v),
+        history=_history(v, base),
+        **{k: v[k] for k in ("l", "a1", "a2", "a3", "eps", "n_cells", "dt_max", "sensor")},
     )

@@ -12,7 +12,7 @@ import itertools
 import json
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,6 @@ from fmus.common.errors import ConfigError
 from orchestrator.config.scenario import (
     Case,
     MasterSettings,
-    Scenario,
     ScenarioError,
     expand_agents,
     resolve_case,
@@ -65,23 +64,10 @@ class Sample:
 
 
 @dataclass(frozen=True)
-class Sweep:
-    """A loaded sweep file with every sample resolved."""
+class Sweep(Plan):
+    """A loaded sweep file (its validated plan) with every sample resolved."""
 
-    name: str
-    description: str
-    path: Path
-    scenario: Scenario
-    case_name: str
-    engine: str
-    design: str
-    cost: str
-    heatmap: tuple[str, ...]
-    overrides: dict[str, Any]
-    params: tuple[Param, ...]
-    samples: tuple[Sample, ...]
-    n_samples: int | None = None
-    seed: int | None = None
+    samples: tuple[Sample, ...] = ()
 
     def param(self, path: str) -> Param:
         """The swept parameter `path`."""
@@ -197,19 +183,4 @@ def load_sweep(path: str | Path, overrides: dict[str, Any] | None = None) -> Swe
         )
         for k, combo in enumerate(combos)
     )
-    return Sweep(
-        name=plan.name,
-        description=plan.description,
-        path=plan.path,
-        scenario=plan.scenario,
-        case_name=plan.case_name,
-        engine=plan.engine,
-        design=plan.design,
-        cost=plan.cost,
-        heatmap=plan.heatmap,
-        overrides=plan.overrides,
-        params=plan.params,
-        samples=samples,
-        n_samples=plan.n_samples,
-        seed=plan.seed,
-    )
+    return Sweep(**{f.name: getattr(plan, f.name) for f in fields(plan)}, samples=samples)
