@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import os
 import secrets
-from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
 
 #: Temporary files carry this before their own suffix (which image writers need to see);
 #: `remove_stale` removes those a killed writer left.

@@ -10,6 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+#: The project's folder, and the paper's scenario file.
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
 
 def observed_order(errors: list[float], ratio: float = 2.0) -> list[float]:
     """log_ratio(e_k / e_{k+1}) for successive refinements by `ratio`."""

@@ -9,14 +9,17 @@ O(dt⁴)). A vehicle that would cross a wall stops on it with no velocity into i
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fmus.agents.config import MOBILE_LAWS, AgentsConfig
 from fmus.agents.laws import feedback, field_force, total_force
 from fmus.common.errors import InputError, finite_inputs
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 
 @dataclass(frozen=True)

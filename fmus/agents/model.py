@@ -5,12 +5,14 @@ Size: n agents, fixed at build time.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.agents.core import AgentsCore
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
 from fmus.common.model import INTERNAL, Dep, Model, Var, param
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 _AGENT = ("n",)
 _FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))

@@ -3,12 +3,14 @@ their AgentsConfig."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fmus.agents.config import LAWS, AgentsConfig, paper_gamma
 from fmus.common.paper import paper_positions
 from fmus.common.params import ParamSpec, structured
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 _D = AgentsConfig()
 

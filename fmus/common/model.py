@@ -16,16 +16,19 @@ It imports numpy and the standard library only.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from fmus.common import names
 from fmus.common.errors import ConfigError, InputError
-from fmus.common.params import ParamSpec
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Mapping, Sequence
+    from pathlib import Path
+
+    from fmus.common.params import ParamSpec
 
 TYPES = ("Real", "Integer", "Boolean", "String")
 CAUSALITIES = ("parameter", "input", "output", "local")
@@ -55,8 +58,8 @@ class Var:
     derivative: bool = False
     #: parameters: the spec with the default and the bounds
     spec: ParamSpec | None = None
-    #: inputs: the start value of every element
-    start: float = 0.0
+    #: inputs: the start value of every element, or a function of the sizes giving them all
+    start: float | Callable[[Mapping[str, int]], Sequence[float]] = 0.0
     #: the README's meaning column (Markdown); the description when empty
     doc: str = ""
     #: the README's unit when it is not an FMI unit (e.g. "m·[w]", [w] the unit of w)
@@ -265,7 +268,7 @@ class Model(ABC):
                     list(values) if kind == "String" else values.astype(_DTYPES[kind])
                 )
             elif var.causality == "input":
-                self.reals[block] = var.start
+                self.reals[block] = var.start(self.sizes) if callable(var.start) else var.start
 
     def _store(self, kind: str) -> Any:
         return {"Real": self.reals, "Integer": self.ints, "Boolean": self.bools}.get(

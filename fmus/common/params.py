@@ -7,11 +7,13 @@ bounds from them, so a bound is written once.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fmus.common.errors import ConfigError
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping
 
 Scalar = float | int | str | bool
 
@@ -67,6 +69,8 @@ class ParamSpec:
             for op, v in ((">", self.gt), (">=", self.ge), ("<", self.lt), ("<=", self.le))
             if v is not None
         ]
+        if self.kind is int and self.ge is not None and self.le is not None:
+            parts = [f"in {_g(self.ge)}..{_g(self.le)}"]
         text = " and ".join(parts) if parts else "finite"
         return text + (" (∞ allowed)" if self.allow_inf else "")
 
@@ -134,7 +138,11 @@ class ParamSpec:
 
 
 def _g(x: float | None) -> str:
-    return "∞" if x is not None and math.isinf(x) else f"{x:g}"
+    if x is not None and math.isinf(x):
+        return "∞"
+    if isinstance(x, int) and not isinstance(x, bool):
+        return str(x)
+    return f"{x:g}"
 
 
 def structured(

@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import json
 import traceback
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
@@ -28,6 +27,9 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from fmus.common.errors import ConfigError, InputError
 from fmus.common.model import INPUT_MODE, Layout, Model
 from fmus.common.state import FmuStateError, state_from_bytes, state_to_bytes
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 #: Written into every FMU's resources by the build: the sizes fixed at build time.
 BUILD_FILE = "dps_build.json"
@@ -124,6 +126,7 @@ class TableSlave(Fmi2Slave):
             if start in ("inf", "-inf"):
                 real.set("start", start.upper())
         structure = root.find("ModelStructure")
+        assert structure is not None  # pythonfmu always writes one
         for child in list(structure):
             structure.remove(child)
         outputs = SubElement(structure, "Outputs")
@@ -144,8 +147,8 @@ class TableSlave(Fmi2Slave):
     def _add_units(self, root: Element) -> None:
         """UnitDefinitions (SI base-unit exponents) and the unit of each Real that has one."""
         used = set()
-        for sv in root.find("ModelVariables"):
-            unit = self.model.layout.by_name[sv.get("name")].var.unit
+        for sv in root.iter("ScalarVariable"):
+            unit = self.model.layout.by_name[sv.get("name", "")].var.unit
             real = sv.find("Real")
             if unit and real is not None:
                 real.set("unit", unit)
@@ -160,7 +163,9 @@ class TableSlave(Fmi2Slave):
                 {k: str(v) for k, v in UNITS[unit].items()},
             )
         # The schema's order: UnitDefinitions come right after the CoSimulation element.
-        root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
+        cosim = root.find("CoSimulation")
+        assert cosim is not None
+        root.insert(list(root).index(cosim) + 1, defs)
 
     # -- guarded FMI entry points ---------------------------------------------------------------
     def fail(self, message: str) -> None:

@@ -17,9 +17,9 @@ class FmuStateError(ValueError):
 def state_to_bytes(state: dict[str, Any]) -> bytes:
     """Serialize {"meta": JSON-able, "arrays": {name: ndarray}} losslessly (npz, no pickle)."""
     buf = io.BytesIO()
-    arrays = {f"a_{k}": np.asarray(v) for k, v in state.get("arrays", {}).items()}
-    meta = np.frombuffer(json.dumps(state.get("meta", {})).encode("utf-8"), dtype=np.uint8)
-    np.savez(buf, __meta__=meta, **arrays)
+    arrays: dict[str, Any] = {f"a_{k}": np.asarray(v) for k, v in state.get("arrays", {}).items()}
+    arrays["__meta__"] = np.frombuffer(json.dumps(state.get("meta", {})).encode("utf-8"), np.uint8)
+    np.savez(buf, **arrays)
     return buf.getvalue()
 
 

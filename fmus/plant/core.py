@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -22,8 +23,10 @@ from scipy.special import lambertw
 
 from fmus.common.errors import InputError, finite_inputs
 from fmus.plant.buffer import HistoryBuffer
-from fmus.plant.config import PlantConfig
 from fmus.plant.space import box_load, l2_norm, mass_and_stiffness, mass_matvec, point_values
+
+if TYPE_CHECKING:
+    from fmus.plant.config import PlantConfig
 
 _GAMMA = 2.0 - math.sqrt(2.0)
 _D = 1.0 - 1.0 / math.sqrt(2.0)  # = γ/2 = (1−γ)/(2−γ): both stages share one matrix

@@ -5,13 +5,15 @@ Sizes: n agents (boxes) and K profile points, fixed at build time.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.common.model import INTERNAL, Dep, Model, Var, param
 from fmus.common.paper import paper_positions
 from fmus.plant.core import PlantCore
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 _AGENT = ("n",)
 
@@ -20,6 +22,7 @@ VARIABLES: tuple[Var, ...] = (
     *(param(s) for s in PLANT_PARAMETERS),
     Var(
         "theta", "input", "position theta_i [m] (agent {i})", "m", shape=_AGENT,
+        start=lambda sizes: paper_positions(sizes["n"]),
         doc="position θi of agent i, in [0, l] (outside: the part of the box inside acts; "
         "warned once)",
     ),
@@ -68,7 +71,6 @@ class PlantModel(Model):
 
     def __init__(self, sizes: Mapping[str, int], resources: Any = None) -> None:
         super().__init__(sizes, resources)
-        self.block("theta")[:] = paper_positions(self.sizes["n"])
         self._positions_stale = True
 
     # -- parameters → validated config → core --------------------------------------------------

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fmus.common.errors import ConfigError
 from fmus.common.params import ParamSpec, structured
@@ -25,6 +24,9 @@ from fmus.plant.history import (
     ZeroHistory,
     load_history_table,
 )
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 _D = PlantConfig()
 

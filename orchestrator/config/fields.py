@@ -9,20 +9,23 @@ that value (`ParamSpec.check`), so the file, the FMU and the sweep all say the s
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt, StrictStr, ValidationError
 from pydantic import create_model as _create_model
 
 from fmus.common.errors import ConfigError
-from fmus.common.params import ParamSpec
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Mapping
+
+    from fmus.common.params import ParamSpec
 
 
 def element_type(spec: ParamSpec) -> Any:
     """The annotation of one element of the parameter (its type, choices and bounds)."""
     if spec.choices:
-        return Literal[spec.choices]  # type: ignore[valid-type]
+        return Literal[spec.choices]
     kind = spec.kind
     if kind is bool:
         return StrictBool

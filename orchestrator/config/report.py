@@ -19,12 +19,14 @@ table (scenarios/paper.toml holds the paper's), so the report code itself knows 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import Field, StrictFloat, StrictInt, StrictStr
 
 from orchestrator.config.fields import Table
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 Number = StrictFloat | StrictInt
 

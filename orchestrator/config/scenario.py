@@ -16,25 +16,28 @@ resolved into a frozen `Case` whose two configs are built (and so checked) once.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tomllib
 from pydantic import Field, StrictStr, ValidationError
 
-from fmus.agents.config import AgentsConfig
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
 from fmus.common import names
 from fmus.common.errors import ConfigError
 from fmus.common.params import ParamSpec, spec_table
-from fmus.plant.config import PlantConfig
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
 from orchestrator.config.fields import Table, explain, table_model
 from orchestrator.config.report import Report
 from orchestrator.errors import UsageError
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from fmus.agents.config import AgentsConfig
+    from fmus.plant.config import PlantConfig
 
 SCHEMES = ("gauss-seidel", "jacobi")
 

@@ -16,10 +16,9 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, StrictInt, StrictStr, ValidationError
 
@@ -36,6 +35,9 @@ from orchestrator.config.scenario import (
     load_scenario,
     read_toml,
 )
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Mapping
 
 DESIGNS = ("factorial", "lhs")
 #: Costs a sweep can rank its runs by: manifest column → label.

@@ -31,18 +31,21 @@ import math
 import shutil
 import sys
 import zipfile
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
-from orchestrator.config.scenario import Case
 from orchestrator.errors import UsageError
 from orchestrator.files import atomic_path
 from orchestrator.run.coupling import CONNECTIONS
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from orchestrator.config.scenario import Case
 
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -181,7 +184,8 @@ def ssd_document(
     root = ET.Element(
         _q(SSD, "SystemStructureDescription"), {"name": system_name, "version": "1.0"}
     )
-    system = _sub(root, SSD, "System", name=system_name, description=case.description or None)
+    about = {"description": case.description} if case.description else {}
+    system = _sub(root, SSD, "System", name=system_name, **about)
     elements = _sub(system, SSD, "Elements")
     for component in COMPONENTS:
         comp = _sub(

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Mapping
 from ctypes import byref, c_void_p
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -186,7 +187,7 @@ class FmuSlave:
             if group:
                 refs = [self.vr[k] for k in group]
                 vals = [convert(v) for v in group.values()]
-                self.call(f"fmi2Set{kind}", lambda s=setter, r=refs, v=vals: s(r, v))
+                self.call(f"fmi2Set{kind}", partial(setter, refs, vals))
 
     # -- the master's Slave calls ------------------------------------------------------------------
     @property

@@ -15,20 +15,23 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg as sla
 from scipy.special import lambertw
 
-from fmus.agents.config import AgentsConfig
-from fmus.plant.config import PlantConfig
 from fmus.plant.delay import ConstantDelay
 from fmus.plant.space import box_load, mass_and_stiffness
-from orchestrator.config.scenario import Case
 from orchestrator.files import write_text
-from orchestrator.run.runner import CaseRun
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from fmus.agents.config import AgentsConfig
+    from fmus.plant.config import PlantConfig
+    from orchestrator.config.scenario import Case
+    from orchestrator.run.runner import CaseRun
 
 
 @dataclass(frozen=True)

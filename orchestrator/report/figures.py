@@ -17,13 +17,12 @@ from __future__ import annotations
 import json
 import logging
 import re
-from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from fmpy.util import read_csv
 from matplotlib.animation import PillowWriter
-from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -32,6 +31,11 @@ from matplotlib.transforms import blended_transform_factory
 
 from orchestrator.config.report import Report
 from orchestrator.files import atomic_path
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    from matplotlib.axes import Axes
 
 log = logging.getLogger(__name__)
 
@@ -237,6 +241,7 @@ def draw_profiles(
     fig = _new_figure(6.0 * len(panels), 4.6)
     axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)[0]
     for ax, (case, results, (x, w)) in zip(axes, panels, strict=True):
+        assert results is not None
         theta = indexed_columns(results, "theta")
         t = np.asarray(results["time"], dtype=float)
         for level, row in enumerate(nearest_rows(results, report.profile_times or (0.0,))):
@@ -269,7 +274,7 @@ def draw_trajectories(
         style = report.style(case).trajectory
         results = cases.get(case)
         theta = None if results is None else indexed_columns(results, "theta")
-        if theta is None:
+        if results is None or theta is None:
             continue
         for i in range(theta.shape[1]):
             ax.plot(
@@ -346,6 +351,7 @@ def draw_gif(results: np.ndarray, path: Path, l: float, eps: float, label: str) 
         for row in frames:
             line.set_ydata(w[row])
             for i, box in enumerate(boxes):
+                assert theta is not None  # boxes exist only with theta
                 box.set_x(theta[row, i] - eps)
             title.set_text(f"{label}, t = {t[row]:5.2f} s")
             writer.grab_frame()

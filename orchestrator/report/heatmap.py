@@ -12,7 +12,7 @@ from __future__ import annotations
 import itertools
 import math
 import textwrap
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib import colormaps
@@ -22,8 +22,12 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from orchestrator.config.sweep import COSTS, Param, format_value, short_value
-from orchestrator.sweep.design import Sweep
-from orchestrator.sweep.manifest import Row
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from orchestrator.sweep.design import Sweep
+    from orchestrator.sweep.manifest import Row
 
 MAX_PANELS = 6
 MAX_ANNOTATED_CELLS = 150

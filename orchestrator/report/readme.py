@@ -9,15 +9,17 @@ current, so a README never disagrees with the FMUs.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fmus.agents.model import AgentsModel
-from fmus.common import names
-from fmus.common.model import Model, Var
 from fmus.plant.model import PlantModel
 from orchestrator.run.coupling import CONNECTIONS
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+    from pathlib import Path
+
+    from fmus.common.model import Model, Var
 
 #: The sizes the READMEs show defaults for (the paper's case).
 DOC_SIZES = {"n": 2, "K": 101}
@@ -107,7 +109,8 @@ def variable_table(model: type[Model]) -> str:
         if var.causality == "parameter":
             rng = _range(var)
         elif var.causality == "input":
-            rng = f"{_unit(var)} ({_value(var.start)})"
+            start = var.start(DOC_SIZES) if callable(var.start) else [var.start]
+            rng = f"{_unit(var)} ({', '.join(_value(float(x)) for x in start)})"
         else:
             rng = _unit(var)
         rows.append(f"| {_name(var)} | {var.causality} | {var.variability} | {rng} | {meaning} |")
@@ -171,7 +174,7 @@ def stale(root: Path) -> list[Path]:
 
 
 def results_block(
-    summary: Mapping[str, Any], pngs: Iterable[Path], gif: Path | None, rel: Path
+    summary: dict[str, Any], pngs: Iterable[Path], gif: Path | None, rel: Path
 ) -> str:
     """The README's results section of a run: the summary table, the verdict, the figures."""
     from orchestrator.report.summary import summary_markdown
@@ -183,6 +186,3 @@ def results_block(
     if gif is not None:
         block.append(f"![agents moving over the field]({rel / gif.name})\n")
     return "\n".join(block)
-
-
-__all__ = ["interface_table", "names", "render", "results_block", "stale", "variable_table"]

@@ -7,8 +7,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,9 +17,13 @@ from orchestrator.config.report import Report
 from orchestrator.files import write_text
 from orchestrator.run.runner import CaseRun, value_at
 
+if TYPE_CHECKING:
+    from pathlib import Path
+
 
 def _columns(result: np.ndarray, base: str) -> list[str]:
-    return sorted((c for c in result.dtype.names if c.startswith(base + "[")), key=names.sort_key)
+    fields = result.dtype.names or ()
+    return sorted((c for c in fields if c.startswith(base + "[")), key=names.sort_key)
 
 
 def _num(x: float | None) -> float | None:
@@ -219,7 +222,7 @@ def _fmt(x: float | None, spec: str = ".4f") -> str:
 
 def summary_markdown(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table plus the verdict."""
-    first = next(iter(summary["cases"].values()), {})
+    first: dict[str, Any] = next(iter(summary["cases"].values()), {})
     times = list(first.get("w_norm_at", {}))
     ref = summary["claims"].get("reference") or "reference"
     head = (

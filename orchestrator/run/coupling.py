@@ -9,16 +9,18 @@ inputs it depends on), then groups consecutive connections between the same two 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
-
-import numpy as np
+from typing import TYPE_CHECKING, NamedTuple
 
 from fmus.agents.model import AgentsModel
 from fmus.common import names
 from fmus.common.model import Layout, Model
 from fmus.plant.model import PlantModel
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping, Sequence
+
+    import numpy as np
 
 
 class Connection(NamedTuple):
@@ -88,9 +90,13 @@ class Coupling:
         """Expand `connections` for the slaves' layouts and order them by feedthrough.
 
         A connection a → b must be exchanged before a connection c → d when c's source output
-        depends directly on a's destination input. A loop of such dependencies is refused.
+        depends directly on a's destination input; among those free to go next, one between
+        the same two slaves as the last is preferred, so each link moves one block. A loop of
+        such dependencies is refused.
         """
         n = _agents(layouts)
+        for c in connections:
+            _check(c, layouts)
         done: list[Connection] = []
         pending = list(connections)
         while pending:
@@ -98,8 +104,11 @@ class Coupling:
             if not ready:
                 loop = ", ".join(f"{c.src}.{c.src_var} → {c.dst}.{c.dst_var}" for c in pending)
                 raise ValueError(f"the connections form an algebraic loop: {loop}")
-            done.append(ready[0])
-            pending.remove(ready[0])
+            # Keep connections between the same two slaves together (one block per link).
+            same = [c for c in ready if done and (c.src, c.dst) == (done[-1].src, done[-1].dst)]
+            chosen = (same or ready)[0]
+            done.append(chosen)
+            pending.remove(chosen)
         links: list[Link] = []
         for c in done:
             src = names.indexed(c.src_var, n)
@@ -131,6 +140,20 @@ class Coupling:
             for k in self.links
             for s, d in zip(k.src_names, k.dst_names, strict=True)
         ]
+
+
+def _check(c: Connection, layouts: Mapping[str, Layout]) -> None:
+    """A connection joins an output to an input of the same shape (ValueError if not)."""
+    try:
+        src, dst = layouts[c.src].var(c.src_var), layouts[c.dst].var(c.dst_var)
+    except (KeyError, StopIteration):
+        raise ValueError(f"{c.src}.{c.src_var} → {c.dst}.{c.dst_var}: no such variable") from None
+    if (src.causality, dst.causality) != ("output", "input") or src.shape != dst.shape:
+        raise ValueError(
+            f"{c.src}.{c.src_var} → {c.dst}.{c.dst_var}: a connection joins an output to an "
+            f"input of the same shape, not {src.causality} {src.shape} to {dst.causality} "
+            f"{dst.shape}"
+        )
 
 
 def _agents(layouts: Mapping[str, Layout]) -> int:

@@ -9,16 +9,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from fmus.common.errors import ConfigError, InputError
-from fmus.common.model import Model
 from orchestrator.errors import CoSimError
 from orchestrator.fmu.slave import LogRecord
 from orchestrator.run.coupling import MODEL_CLASSES, sizes_of
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import numpy as np
+
+    from fmus.common.model import Model
 
 LogSink = Callable[[LogRecord], None]
 

@@ -8,14 +8,17 @@ Time is a step counter: t_k = t0 + k·h.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from orchestrator.errors import CoSimError
-from orchestrator.run.coupling import Coupling, Link
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from orchestrator.run.coupling import Coupling, Link
 
 
 class Slave(Protocol):
@@ -24,7 +27,9 @@ class Slave(Protocol):
     name: str
     n_agents: int
     call_seconds: float
-    can_interpolate: bool
+
+    @property
+    def can_interpolate(self) -> bool: ...
 
     def setup(self, start_time: float) -> None: ...
     def exit_initialization(self) -> None: ...

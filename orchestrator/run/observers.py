@@ -4,15 +4,19 @@ progress bar."""
 from __future__ import annotations
 
 import time
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from fmpy.util import write_csv
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 
-from orchestrator.errors import CoSimError
 from orchestrator.files import atomic_path
-from orchestrator.run.master import Execution
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from orchestrator.errors import CoSimError
+    from orchestrator.run.master import Execution
 
 
 class Recorder:
@@ -74,7 +78,7 @@ class ProgressBar:
         self.enabled = enabled
         self._t0 = 0.0
         self._progress: Progress | None = None
-        self._task = None
+        self._task: TaskID | None = None
         self.shown = False
 
     def started(self, execution: Execution) -> None:
@@ -94,7 +98,11 @@ class ProgressBar:
             self._progress.start()
             self._task = self._progress.add_task(self.label, total=execution.n_steps, t=0.0)
             self.shown = True
-        if self._progress is not None and (k % 20 == 0 or k == execution.n_steps):
+        if (
+            self._progress is not None
+            and self._task is not None
+            and (k % 20 == 0 or k == execution.n_steps)
+        ):
             self._progress.update(self._task, completed=k, t=execution.time(k))
 
     def finished(self, execution: Execution, error: CoSimError | None) -> None:

@@ -4,21 +4,32 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from orchestrator.config.scenario import Case, Scenario
 from orchestrator.errors import CoSimError
 from orchestrator.fmu.extract import extracted
 from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
 from orchestrator.run.coupling import MODEL_CLASSES, Coupling, layouts_for, recorded_variables
 from orchestrator.run.direct import direct_slave
-from orchestrator.run.master import ALGORITHMS, Algorithm, Execution, Manipulator, Slave
+from orchestrator.run.master import (
+    ALGORITHMS,
+    Algorithm,
+    Execution,
+    Manipulator,
+    Observer,
+    Slave,
+)
 from orchestrator.run.observers import ProgressBar, Recorder, write_results_csv
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from orchestrator.config.scenario import Case, Scenario
 
 
 class Engine(StrEnum):
@@ -169,7 +180,10 @@ def run_case(
         for name, slave in slaves.items():
             slave.set_parameters(case.parameters(name))
         _check_eps(slaves)
-        observers = [recorder, ProgressBar(f"{case.name} ({engine})", enabled=progress)]
+        observers: list[Observer] = [
+            recorder,
+            ProgressBar(f"{case.name} ({engine})", enabled=progress),
+        ]
         execution = Execution(
             slaves=slaves,
             coupling=Coupling.of(layouts),

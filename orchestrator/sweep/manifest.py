@@ -6,13 +6,16 @@ import csv
 import io
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from orchestrator.config.sweep import format_value
 from orchestrator.files import write_text
-from orchestrator.sweep.design import Sample
-from orchestrator.sweep.worker import Outcome
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from orchestrator.sweep.design import Sample
+    from orchestrator.sweep.worker import Outcome
 
 METRICS = ("w_norm_end", "int_w2", "int_u2", "t_end", "wall_seconds")
 STATUSES = ("ok", "failed", "pending")

@@ -22,13 +22,11 @@ import math
 import os
 import time
 import uuid
-from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
 from rich.markup import escape
 from rich.progress import (
     BarColumn,
@@ -43,9 +41,15 @@ from orchestrator.config.sweep import COSTS, short_value
 from orchestrator.files import write_text
 from orchestrator.report.heatmap import best_row, draw_heatmap
 from orchestrator.run.runner import fmus_for
-from orchestrator.sweep.design import Sweep
 from orchestrator.sweep.manifest import Row, read_manifest, write_manifest
 from orchestrator.sweep.worker import KEY_PREFIX, Lean, Outcome, Recycler, Task, execute_run
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+
+    from rich.console import Console
+
+    from orchestrator.sweep.design import Sweep
 
 #: The LocalCluster's dask config: no worker profiler, slower monitors (see worker.Lean).
 QUIET_CONFIG = {
@@ -231,24 +235,26 @@ def run_sweep(
                 result.skipped.append(run_id)
 
     pending = [
-        s for s in sweep.samples if s.case is not None and rows[s.run_id].status == "pending"
+        (s.run_id, s.case)
+        for s in sweep.samples
+        if s.case is not None and rows[s.run_id].status == "pending"
     ]
     fmus: dict[tuple[int, int], dict[str, str]] = {}
     if sweep.engine == "fmi":
-        for s in pending:
-            key = (s.case.master.n_agents, s.case.master.profile_points)
+        for _, case in pending:
+            key = (case.master.n_agents, case.master.profile_points)
             if key not in fmus:
-                built = fmus_for(s.case, fmu_dir)
+                built = fmus_for(case, fmu_dir)
                 fmus[key] = {m: str(Path(p).resolve()) for m, p in built.items()}
     tasks = [
         Task(
-            run_id=s.run_id,
-            case=s.case,
+            run_id=run_id,
+            case=case,
             engine=sweep.engine,
-            fmus=fmus.get((s.case.master.n_agents, s.case.master.profile_points)),
-            out_file=str((runs_dir / f"{s.run_id}.csv").resolve()),
+            fmus=fmus.get((case.master.n_agents, case.master.profile_points)),
+            out_file=str((runs_dir / f"{run_id}.csv").resolve()),
         )
-        for s in pending
+        for run_id, case in pending
     ]
     manifest = out_dir / "manifest.csv"
     write_manifest(manifest, params, result.rows)

@@ -15,13 +15,16 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from distributed import WorkerPlugin
 
-from orchestrator.config.scenario import Case
 from orchestrator.fmu.extract import extracted
 from orchestrator.run.observers import write_results_csv
 from orchestrator.run.runner import run_case, value_at
+
+if TYPE_CHECKING:
+    from orchestrator.config.scenario import Case
 
 #: Task keys of sweep runs start with this (the recycler counts only these).
 KEY_PREFIX = "dps-run-"
@@ -166,7 +169,7 @@ class Recycler(WorkerPlugin):
         self.runs = runs
         self.drain_timeout = drain_timeout
         self.done = 0
-        self.worker = None
+        self.worker: Any = None  # the dask Worker, from setup()
         self.recycling = False
 
     def setup(self, worker) -> None:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from orchestrator.fmu.slave import FmuSlave
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 
 class FmuInstance(FmuSlave):

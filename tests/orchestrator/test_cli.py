@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from fmpy.util import read_csv
-from helpers import cli
+from helpers import ROOT, cli
 
 from orchestrator.run.coupling import Coupling, layouts_for
 from orchestrator.run.direct import direct_slave
 from orchestrator.run.master import Execution, GaussSeidel
 from orchestrator.run.observers import ProgressBar
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_run_writes_results_summary_and_figures(tmp_path, paper_fmus):

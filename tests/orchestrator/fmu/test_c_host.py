@@ -13,12 +13,12 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from helpers import ROOT
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.run.coupling import CONNECTIONS
 from orchestrator.run.runner import run_case
 
-ROOT = Path(__file__).resolve().parents[2]
 HOST_SOURCE = ROOT / "tests" / "chost" / "fmi_host.c"
 GROUPS = {
     "theta": "positions",

@@ -5,16 +5,14 @@ from __future__ import annotations
 import dataclasses
 import sys
 import zipfile
-from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
-from helpers import cli
+from helpers import ROOT, cli
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.export.systems import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
 
-ROOT = Path(__file__).resolve().parents[2]
 NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}
 
 

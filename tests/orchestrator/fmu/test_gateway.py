@@ -14,14 +14,17 @@ import subprocess
 import sys
 import textwrap
 import zipfile
-from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from orchestrator.fmu.gateway import GatewayBuildError, install_gateway
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
 MODULE_NAME = "gw_probe_slave"
 MODEL_IDENTIFIER = "GwProbe"
 INNER_ARCNAME = "binaries/linux64/pythonfmu/libpythonfmu-export.so"

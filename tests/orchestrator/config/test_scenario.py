@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+from helpers import PAPER
 
 from orchestrator.config.scenario import ScenarioError, load_scenario
 
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
+if TYPE_CHECKING:
+    from pathlib import Path
 
 MINIMAL = """
 [master]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy.util import write_csv
+from helpers import PAPER
 from matplotlib.image import imread
 from PIL import Image
 
@@ -21,7 +22,7 @@ T_END = 20.0
 EPS = 0.035
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: the paper's [report] table: which cases each figure draws, their labels and styles
-REPORT = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml").report
+REPORT = load_scenario(PAPER).report
 PNGS = (
     "fig1_uncontrolled_surface.png",
     "fig2_mobile_surface.png",

@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import PAPER
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.report.summary import summary_dict, summary_markdown, write_summary
 from orchestrator.run.observers import Recorder
 from orchestrator.run.runner import CaseRun
 
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 REPORT = load_scenario(PAPER).report  # the paper's reference case and the pair compared
 
 

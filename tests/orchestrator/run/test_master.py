@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import observed_order
+from helpers import PAPER, observed_order
 
 from fmus.plant.core import mode_growth_rate
 from orchestrator.config.scenario import load_scenario
@@ -16,8 +15,6 @@ from orchestrator.run.coupling import Coupling, layouts_for
 from orchestrator.run.direct import direct_slave
 from orchestrator.run.master import Execution, GaussSeidel, SetValue
 from orchestrator.run.runner import run_case, run_scenario
-
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 
 
 def with_master(case, **changes):

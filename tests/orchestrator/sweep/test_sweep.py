@@ -17,13 +17,12 @@ import numpy as np
 import psutil
 import pytest
 from fmpy.util import read_csv
+from helpers import PAPER, ROOT
 
 from orchestrator.sweep import SweepError, load_sweep, open_client, read_manifest, run_sweep
 from orchestrator.sweep.design import latin_hypercube
 from orchestrator.sweep.worker import execute_run
 
-ROOT = Path(__file__).resolve().parents[2]
-PAPER = ROOT / "scenarios" / "paper.toml"
 DASK = Path(sys.executable).parent / "dask"
 #: No sweep here needs more than a few seconds: a stuck cluster fails the test instead.
 TIMEOUT = 120.0

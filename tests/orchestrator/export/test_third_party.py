@@ -37,17 +37,20 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 from unittest import mock
 
 import numpy as np
 import pytest
+from helpers import ROOT
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.export.systems import export_case
 from orchestrator.run import runner
-from orchestrator.run.master import Execution
 
-ROOT = Path(__file__).resolve().parents[2]
+if TYPE_CHECKING:
+    from orchestrator.run.master import Execution
+
 HOSTS = Path(__file__).with_name("third_party_hosts.py")
 STOP_TIME = 1.0  # 100 steps: ecos' command line divides by numSteps // 10 (SIGFPE below 10)
 TOL = 1e-9
@@ -110,7 +113,7 @@ def ours(case, fmus, algorithm=None) -> np.ndarray:
     if algorithm is None:
         run = runner.run_case(case, "fmi", fmus)
     else:
-        with mock.patch.object(runner, "make_algorithm", lambda *_: algorithm):
+        with mock.patch.object(runner, "make_algorithm", return_value=algorithm):
             run = runner.run_case(case, "fmi", fmus)
     assert run.ok, run.error
     return run.result

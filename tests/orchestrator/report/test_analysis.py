@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import PAPER
 
 from fmus.agents.params import agents_config
 from fmus.plant.core import mode_growth_rate
@@ -23,8 +24,6 @@ from orchestrator.report.analysis import (
     lambda0,
 )
 from orchestrator.run.runner import run_case
-
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.toml"
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,89 @@
+"""The model runtime: value references from the table, block access, refusals, FMU state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.agents.model import AgentsModel
+from fmus.common.errors import ConfigError, InputError
+from fmus.common.model import Layout
+from fmus.common.state import state_from_bytes, state_to_bytes
+from fmus.plant.model import PlantModel
+
+SIZES = {"n": 2, "K": 5}
+
+
+def test_value_references_follow_the_table_and_each_type_has_its_slots():
+    layout = Layout.of(PlantModel.variables, SIZES)
+    assert [e.vr for e in layout.elements] == list(range(len(layout.elements)))
+    kind, block = layout.blocks["theta"]
+    assert kind == "Real" and [
+        layout.elements[v].name for v in layout.vrs(["theta[1]", "theta[2]"])
+    ] == ["theta[1]", "theta[2]"]
+    assert block.stop - block.start == 2
+    assert layout.counts["String"] == sum(1 for v in PlantModel.variables if v.type == "String")
+    assert layout.dependencies(layout.by_name["y[2]"]) == ("theta[2]",)
+    agents = Layout.of(AgentsModel.variables, SIZES)
+    assert agents.dependencies(agents.by_name["f[1]"]) == (
+        "y[1]",
+        "y[2]",
+        "w_minus[1]",
+        "w_plus[1]",
+    )
+
+
+def test_whole_blocks_are_read_and_written_and_outputs_follow_the_inputs():
+    m = PlantModel(SIZES)
+    m.initialize()
+    vrs = m.layout.vrs(["y[1]", "y[2]", "w_norm"])
+    before = m.get_real(vrs).copy()
+    m.set_real(m.layout.vrs(["theta[1]"]), [0.5])  # y depends on θ directly
+    after = m.get_real(vrs)
+    assert after[0] != before[0] and after[1] == before[1] and after[2] == before[2]
+
+
+@pytest.mark.parametrize(
+    ("call", "names_", "values", "error", "phrase"),
+    [
+        ("set_real", ["y[1]"], [1.0], InputError, "y[1]: is an output and cannot be set"),
+        ("set_real", ["law"], [1.0], InputError, "law: is a String variable, not Real"),
+        ("set_real_input_derivatives", ["theta[1]"], [1.0], InputError, "cannot be interpolated"),
+    ],
+)
+def test_wrong_calls_are_refused_naming_the_variable(call, names_, values, error, phrase):
+    m = AgentsModel(SIZES) if "law" in names_ else PlantModel(SIZES)
+    with pytest.raises(error) as err:
+        getattr(m, call)(m.layout.vrs(names_), values)
+    assert phrase in str(err.value)
+
+
+def test_a_fixed_parameter_cannot_change_after_initialisation():
+    m = PlantModel(SIZES)
+    m.initialize()
+    with pytest.raises(ConfigError, match="a1: is a fixed parameter"):
+        m.set_parameters({"a1": 0.1})
+
+
+def test_every_parameter_is_checked_even_when_its_option_is_not_used():
+    m = PlantModel(SIZES)
+    m.set_parameters({"history_amp": math.inf})  # the history is 'paper': not used
+    with pytest.raises(ConfigError, match="history_amp: = inf is not finite"):
+        m.initialize()
+
+
+def test_the_state_round_trip_is_bit_exact_through_bytes():
+    m = AgentsModel(SIZES)
+    m.initialize()
+    ins = m.layout.vrs(["y[1]", "y[2]", "w_minus[1]", "w_plus[1]"])
+    m.set_real(ins, [0.04, 0.001, 0.6, 0.5])
+    m.step(0.0, 0.01)
+    state = state_from_bytes(state_to_bytes(m.get_state()))
+    out = m.layout.vrs(["theta[1]", "theta_dot[1]", "u[1]", "f[2]"])
+    m.step(0.01, 0.01)
+    want = m.get_real(out).copy()
+    m.set_state(state)
+    m.step(0.01, 0.01)
+    assert np.array_equal(m.get_real(out), want)
