@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from orchestrator.config.scenario import Limits
 from orchestrator.config.sweep import COSTS
 from orchestrator.errors import UsageError
 from orchestrator.fmu.build import MODELS, BuildError, BuildOptions, build_fmu
@@ -33,8 +34,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 # Wide enough for the summary table also when the output is a log file, not a terminal.
-console = Console(width=max(Console().width, 120))
-err_console = Console(stderr=True, width=max(Console().width, 120))
+# No emoji codes: a value such as "fast:x:slow" is printed as it is (markup is escaped too).
+console = Console(width=max(Console().width, 120), emoji=False)
+err_console = Console(stderr=True, width=max(Console().width, 120), emoji=False)
 
 DEFAULT_FMUS = Path("build/fmus")
 STATUS_STYLE = {1: "yellow", 2: "yellow", 3: "red", 4: "bold red"}
@@ -47,6 +49,24 @@ Cost = StrEnum("Cost", {k: k for k in COSTS})  # type: ignore[misc]
 ScenarioFile = Annotated[Path, typer.Argument(help="scenario TOML file")]
 FmuDir = Annotated[Path, typer.Option("--fmus", help="where the FMUs are built")]
 OutDir = Annotated[Path | None, typer.Option("--out", help="output folder (default: see above)")]
+_DEFAULT_LIMITS = Limits()
+MaxSteps = Annotated[
+    int, typer.Option("--max-steps", min=1, help="refuse a case of more communication steps")
+]
+MaxInternal = Annotated[
+    int,
+    typer.Option(
+        "--max-internal-steps", min=1, help="refuse a case of more internal steps of an FMU"
+    ),
+]
+MaxMemory = Annotated[
+    float,
+    typer.Option("--max-memory", min=1.0, help="refuse a case whose delay history needs more MiB"),
+]
+
+
+def _limits(max_steps: int, max_internal_steps: int, max_memory: float) -> Limits:
+    return Limits(max_steps, max_internal_steps, max_memory)
 
 
 def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
@@ -116,6 +136,9 @@ def run(
         Engine.fmi, "--engine", help="fmi (the FMUs through fmpy) or direct"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
+    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
+    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
+    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
     figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
     verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
@@ -125,7 +148,7 @@ def run(
     from orchestrator.report.summary import summary_dict, write_summary
     from orchestrator.run.runner import run_scenario
 
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory))
     for name in case or []:
         sc.case(name)
     out_dir = out or Path("results") / sc.name
@@ -230,6 +253,9 @@ def analyze(
         Engine.direct, "--engine", help="engine for the trajectory: direct or fmi"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
+    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
+    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
+    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
     grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
 ) -> None:
     """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map
@@ -238,7 +264,7 @@ def analyze(
     from orchestrator.report.analysis import analyze_case
     from orchestrator.run.runner import fmus_for, run_case
 
-    c = load_scenario(scenario).case(case)
+    c = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory)).case(case)
     paths = fmus_for(c, fmus) if engine == Engine.fmi else None
     run = run_case(c, engine, paths, sink=_sink(False), progress=True)
     if not run.ok:
@@ -308,6 +334,9 @@ def sweep(
         None, "--cost", help="the cost runs are ranked by (default: the file's, else int_w2)"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
+    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
+    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
+    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
     recycle: int = typer.Option(
         100, "--recycle", help="replace each worker process after this many runs (0: never)"
     ),
@@ -337,7 +366,7 @@ def sweep(
 
     if workers is not None and workers < 1:
         raise UsageError(f"--workers {workers}: at least one worker is needed")
-    sw = load_sweep(sweep_file, extra)
+    sw = load_sweep(sweep_file, extra, _limits(max_steps, max_internal_steps, max_memory))
     out_dir = out or Path("results") / "sweeps" / sw.name
     if (out_dir / "manifest.csv").is_file() and not resume:
         console.print(
@@ -411,6 +440,9 @@ def export(
     case: str = typer.Option(..., "--case", help="the case to export"),
     out: OutDir = None,
     fmus: FmuDir = DEFAULT_FMUS,
+    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
+    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
+    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
 ) -> None:
     """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim),
     into --out (default results/<scenario>/export/<case>)."""
@@ -418,7 +450,7 @@ def export(
     from orchestrator.export.systems import export_case
     from orchestrator.run.runner import fmus_for
 
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory))
     c = sc.case(case)
     paths = fmus_for(c, fmus)
     out_dir = out or Path("results") / sc.name / "export" / case
@@ -470,7 +502,10 @@ def main() -> None:
     except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except REFUSALS as exc:
-        err_console.print(f"[red]{escape(_label(exc))}:[/red] {escape(str(exc))}", highlight=False)
+        # One line, never wrapped: a log or a script reads it whole.
+        err_console.print(
+            f"[red]{escape(_label(exc))}:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True
+        )
         code = 2
     from orchestrator.fmu.extract import remove_extractions
 

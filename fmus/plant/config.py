@@ -88,3 +88,15 @@ class PlantConfig:
     def n_unknowns(self) -> int:
         """Interior nodes n_cells − 1 (Dirichlet ends are not unknowns)."""
         return self.n_cells - 1
+
+    @property
+    def history_nbytes(self) -> int:
+        """Bytes the delay history needs at the internal step dt_max (see history_nbytes)."""
+        return history_nbytes(self.n_unknowns, self.delay.tau_max, self.dt_max)
+
+
+def history_nbytes(n_unknowns: int, tau_max: float, dt: float) -> int:
+    """Bytes of the delay history buffer for internal step dt [s]: (⌈τ_max/dt⌉ + 3) rows of
+    n_unknowns doubles, plus their times (fmus/plant/buffer.py keeps exactly that)."""
+    rows = max(4, math.ceil(tau_max / dt) + 3) if tau_max > 0 else 4
+    return 8 * rows * (n_unknowns + 1)

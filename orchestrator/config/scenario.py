@@ -16,6 +16,7 @@ resolved into a frozen `Case` whose two configs are built (and so checked) once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -28,10 +29,12 @@ from fmus.agents.params import AGENTS_PARAMETERS, agents_config
 from fmus.common import names
 from fmus.common.errors import ConfigError
 from fmus.common.params import ParamSpec, spec_table
+from fmus.plant.config import history_nbytes
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
 from orchestrator.config.fields import Table, explain, table_model
 from orchestrator.config.report import Report
 from orchestrator.errors import UsageError
+from orchestrator.files import read_input, safe_component
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -105,6 +108,57 @@ class MasterSettings:
     def n_steps(self) -> int:
         """Number of communication steps."""
         return round((self.stop_time - self.start_time) / self.step)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one case may ask of the machine; past them it is refused before it starts, naming
+    the limit and the command-line option that raises it."""
+
+    #: communication steps of the run (--max-steps)
+    max_steps: int = 1_000_000
+    #: internal steps of either FMU over the whole run (--max-internal-steps)
+    max_internal_steps: int = 100_000_000
+    #: memory of the plant's delay history, in MiB (--max-memory)
+    max_memory_mib: float = 2048.0
+
+    def check(self, case: Case) -> None:
+        """ConfigError naming the first limit `case` is past."""
+        m = case.master
+        if m.n_steps > self.max_steps:
+            raise ConfigError(
+                "step",
+                f"the run has {m.n_steps:.3g} communication steps ((stop_time − start_time) / "
+                f"step), more than the limit {self.max_steps} (--max-steps raises it)",
+            )
+        for slave, dt_max in (("plant", case.plant["dt_max"]), ("agents", case.agents["dt_max"])):
+            per_step = math.ceil(m.step / dt_max - 1e-9)
+            total = float(m.n_steps) * per_step
+            if total > self.max_internal_steps:
+                raise ConfigError(
+                    f"{slave}.dt_max",
+                    f"= {dt_max:g} makes {total:.3g} internal steps of the {slave} over the "
+                    f"run ({per_step:.3g} per step of {m.step:g} s), more than the limit "
+                    f"{self.max_internal_steps} (--max-internal-steps raises it)",
+                )
+        cfg = case.plant_config
+        dt = m.step / math.ceil(m.step / cfg.dt_max - 1e-9)
+        need = history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt)
+        if need > self.max_memory_mib * 2**20:
+            raise ConfigError(
+                "plant",
+                f"the delay history needs {_size(need)} (n_cells = {cfg.n_cells}, "
+                f"τ_max = {cfg.delay.tau_max:g} s, internal step {dt:g} s), more than the limit "
+                f"{self.max_memory_mib:g} MiB (--max-memory raises it)",
+            )
+
+
+def _size(nbytes: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if nbytes < 1024 or unit == "PiB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1024
+    return f"{nbytes:.3g} PiB"
 
 
 # -- the file's model ----------------------------------------------------------------------------
@@ -255,9 +309,11 @@ def resolve_case(
     plant: Mapping[str, Any],
     agents: Mapping[str, Any],
     base_dir: Path | None,
+    limits: Limits | None = None,
 ) -> Case:
     """A Case from its tables as the file gives them (before agents expansion); both configs
-    are built here, so every cross-parameter rule (2ε < l, Γ symmetric, …) is checked."""
+    are built here, so every cross-parameter rule (2ε < l, Γ symmetric, …) is checked, and so
+    are the limits of what the run may ask for."""
     try:
         settings = MasterSettings(**master)
     except ConfigError as exc:
@@ -276,7 +332,12 @@ def resolve_case(
         agents_config(agents_params, n)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [agents] {exc}") from exc
-    return Case(name, description, settings, plant_params, agents_params, base_dir)
+    case = Case(name, description, settings, plant_params, agents_params, base_dir)
+    try:
+        (limits or Limits()).check(case)
+    except ConfigError as exc:
+        raise ScenarioError(f"case {name!r}: {exc}") from exc
+    return case
 
 
 @dataclass(frozen=True)
@@ -305,15 +366,28 @@ class Scenario:
         return self.cases[name]
 
 
-def read_toml(path: Path, kind: str, error: type[ValueError]) -> dict[str, Any]:
-    """The TOML file's tables, or `error` saying the file is missing or not TOML."""
+def read_toml(path: Path, kind: str, error: type[UsageError]) -> dict[str, Any]:
+    """The TOML file's tables, or `error` saying why not: missing, not a regular file, too
+    large, not UTF-8 (with the byte offset) or not TOML (tomllib's line and column)."""
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise error(f"{kind} file {str(path)!r} does not exist") from exc
+        data = read_input(path, kind)
+    except UsageError as exc:
+        raise error(str(exc)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise error(
+            f"{path.name}: not UTF-8 text (line {line}, column {column}: byte {exc.start} is "
+            "not UTF-8)"
+        ) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path.name}: not valid TOML: {exc}") from exc
+        raise error(f"{path.name}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise error(f"{path.name}: not valid TOML: its tables or lists nest too deeply") from None
 
 
 #: The keys each kind of table allows, for the messages.
@@ -333,20 +407,32 @@ def parse_scenario(data: Mapping[str, Any]) -> ScenarioFile:
         raise ScenarioError(explain(exc, _locate, SPECS, ALLOWED)) from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file; every case is resolved and checked."""
+def load_scenario(path: str | Path, limits: Limits | None = None) -> Scenario:
+    """Read and validate a scenario file; every case is resolved and checked, against
+    `limits` too (the defaults when None)."""
     path = Path(path)
-    data = parse_scenario(read_toml(path, "scenario", ScenarioError))
+    raw = read_toml(path, "scenario", ScenarioError)
+    data = parse_scenario(raw)
     base = {t: explicit(getattr(data, t)) for t in ("master", "plant", "agents")}
     if not data.cases:
         raise ScenarioError(f"{path.name}: [cases] is empty")
+    if not raw:
+        raise ScenarioError(
+            f"{path.name}: the file is empty: there is nothing to run (write a [cases.NAME] "
+            "table, which may be empty, to run the FMUs' defaults)"
+        )
+    try:
+        name = safe_component(data.scenario.name or path.stem, "[scenario] name")
+        for case_name in data.cases:
+            safe_component(case_name, f"[cases.{case_name}]: the case name")
+    except UsageError as exc:
+        raise ScenarioError(f"{path.name}: {exc}") from None
     cases: dict[str, Case] = {}
     tables: dict[str, dict[str, dict[str, Any]]] = {}
     for case_name, case in data.cases.items():
         t = {k: {**base[k], **explicit(getattr(case, k))} for k in base}
         tables[case_name] = t
         cases[case_name] = resolve_case(
-            case_name, case.description, t["master"], t["plant"], t["agents"], path.parent
+            case_name, case.description, t["master"], t["plant"], t["agents"], path.parent, limits
         )
-    head = data.scenario
-    return Scenario(head.name or path.stem, head.description, path, cases, tables, data.report)
+    return Scenario(name, data.scenario.description, path, cases, tables, data.report)

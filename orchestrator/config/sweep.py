@@ -28,6 +28,7 @@ from fmus.common.params import ParamSpec
 from orchestrator.config.fields import Table, explain
 from orchestrator.config.scenario import (
     SPECS,
+    Limits,
     MasterSettings,
     Scenario,
     ScenarioError,
@@ -35,6 +36,8 @@ from orchestrator.config.scenario import (
     load_scenario,
     read_toml,
 )
+from orchestrator.errors import UsageError
+from orchestrator.files import safe_component
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Mapping
@@ -135,6 +138,8 @@ class Plan:
     #: the overrides as (group, name, value), in the order they apply
     override_items: tuple[tuple[str, str, Any], ...]
     params: tuple[Param, ...]
+    #: what one run may ask of the machine (a sample past it is a failed run)
+    limits: Limits
     n_samples: int | None
     seed: int | None
 
@@ -297,7 +302,9 @@ def _head(data: Mapping[str, Any], path: Path) -> SweepHead:
         raise SweepError(explain(exc, _locate, {"sweep": _HEAD_SPECS}, _ALLOWED)) from None
 
 
-def read_plan(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Plan:
+def read_plan(
+    path: str | Path, overrides: Mapping[str, Any] | None = None, limits: Limits | None = None
+) -> Plan:
     """Read and validate a sweep file.
 
     `overrides` ({"master.stop_time": 2.0}, …) are added to the file's [overrides] table (and
@@ -310,7 +317,7 @@ def read_plan(path: str | Path, overrides: Mapping[str, Any] | None = None) -> P
         raise SweepError("[sweep] scenario: is required (the scenario file, relative to this one)")
     scenario_path = path.parent / head.scenario
     try:
-        scenario = load_scenario(scenario_path)
+        scenario = load_scenario(scenario_path, limits)
     except ScenarioError as exc:
         raise SweepError(f"[sweep] scenario = {head.scenario!r}: {exc}") from exc
     if head.case is not None:
@@ -382,8 +389,12 @@ def read_plan(path: str | Path, overrides: Mapping[str, Any] | None = None) -> P
                     f"[{source[path_]}] {path_!r}: is swept in [parameters], which would "
                     "override it in every run"
                 )
+    try:
+        name = safe_component(head.name or path.stem, "[sweep] name")
+    except UsageError as exc:
+        raise SweepError(f"{path.name}: {exc}") from None
     return Plan(
-        name=head.name or path.stem,
+        name=name,
         description=head.description,
         path=path,
         scenario=scenario,
@@ -395,6 +406,7 @@ def read_plan(path: str | Path, overrides: Mapping[str, Any] | None = None) -> P
         overrides={p: v for p, (_, _, v) in over.items()},
         override_items=tuple(over.values()),
         params=params,
+        limits=limits or Limits(),
         n_samples=n_samples,
         seed=seed,
     )

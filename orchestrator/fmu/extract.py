@@ -1,26 +1,98 @@
-"""One extraction of each FMU per process.
+"""Extracting FMUs: safely, and once per process.
 
-The FMUs' binaries are never unloaded once loaded, so every fresh extraction maps more copies of
-them into the process: a run, a sweep worker and the tests all take their folders from here.
+`unpack` refuses an archive whose members would land outside the folder (absolute paths, `..`)
+or are links, devices or FIFOs, instead of following them. The FMUs' binaries are never
+unloaded once loaded, so every fresh extraction maps more copies of them into the process: a
+run, a sweep worker and the tests take their folders from `extracted`, one per FMU and
+process. Each process extracts into `dps_fmus_<pid>_…` in the temporary folder (or a dask
+worker's local directory); folders left by processes that were killed are removed the next
+time one starts.
 """
 
 from __future__ import annotations
 
 import atexit
+import os
+import re
 import shutil
+import stat
 import tempfile
-from pathlib import Path
+import zipfile
+from pathlib import Path, PurePosixPath
 
-from fmpy import extract
+from orchestrator.errors import UsageError
 
 #: (resolved FMU path, mtime in ns) → the folder it was extracted to, in this process.
 _EXTRACTED: dict[tuple[str, int], Path] = {}
 _SCRATCH: list[Path] = []
+_PREFIX = "dps_fmus_"
+_OWNED = re.compile(rf"^{_PREFIX}(\d+)_")
+
+#: The most an archive may unpack to (a guard against zip bombs).
+MAX_UNPACKED_BYTES = 2 << 30
+
+
+class ArchiveError(UsageError):
+    """An FMU archive is refused: unreadable, or with a member that is not a plain file or
+    folder inside it."""
+
+    label = "FMU refused"
+
+
+def unpack(fmu: str | Path, folder: str | Path) -> Path:
+    """Extract `fmu` into `folder` (created); ArchiveError naming the member that would escape
+    it, is a link or special file, or would make the whole larger than MAX_UNPACKED_BYTES."""
+    fmu, folder = Path(fmu), Path(folder)
+    try:
+        zf = zipfile.ZipFile(fmu)
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise ArchiveError(f"{fmu}: not a readable FMU archive ({exc})") from None
+    with zf:
+        total = 0
+        for info in zf.infolist():
+            name = info.filename
+            parts = PurePosixPath(name.replace("\\", "/")).parts
+            if name.startswith(("/", "\\")) or (parts and ":" in parts[0]) or ".." in parts:
+                raise ArchiveError(f"{fmu}: member {name!r} would be written outside the folder")
+            # Unix mode bits; writers that set none (0) or no file type mean a plain file.
+            kind = stat.S_IFMT(info.external_attr >> 16)
+            if kind not in (0, stat.S_IFREG, stat.S_IFDIR):
+                raise ArchiveError(f"{fmu}: member {name!r} is a link or a special file")
+            total += info.file_size
+            if total > MAX_UNPACKED_BYTES:
+                raise ArchiveError(f"{fmu}: unpacks to more than {MAX_UNPACKED_BYTES >> 30} GiB")
+        folder.mkdir(parents=True, exist_ok=True)
+        for info in zf.infolist():
+            target = zf.extract(info, folder)
+            if not info.is_dir() and (info.external_attr >> 16) & 0o111:
+                os.chmod(target, 0o755)
+    return folder
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(root: Path) -> list[Path]:
+    """Remove the extraction folders in `root` whose process is gone; returns them."""
+    removed = []
+    for p in Path(root).glob(f"{_PREFIX}*"):
+        m = _OWNED.match(p.name)
+        if m and p.is_dir() and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
 
 
 def _scratch() -> Path:
     """This process's folder for extracted FMUs: inside the dask worker's local directory
-    (which dask removes when the worker closes) or a temporary folder; removed at exit."""
+    (which dask removes when the worker closes) or the temporary folder; removed at exit."""
     if not _SCRATCH:
         root = None
         try:
@@ -29,8 +101,9 @@ def _scratch() -> Path:
             root = get_worker().local_directory
         except (ImportError, ValueError):
             pass
-        folder = Path(tempfile.mkdtemp(prefix="dps_fmus_", dir=root))
-        _SCRATCH.append(folder)
+        base = Path(root or tempfile.gettempdir())
+        remove_stale(base)
+        _SCRATCH.append(Path(tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}_", dir=base)))
     return _SCRATCH[0]
 
 
@@ -50,6 +123,11 @@ def extracted(path: str | Path) -> tuple[Path, bool]:
     folder = _EXTRACTED.get(key)
     if folder is not None and folder.is_dir():
         return folder, False
-    target = tempfile.mkdtemp(prefix=f"{p.stem}_", dir=_scratch())
-    folder = _EXTRACTED[key] = Path(extract(str(p), unzipdir=target))
+    folder = unpack(p, tempfile.mkdtemp(prefix=f"{p.stem}_", dir=_scratch()))
+    _EXTRACTED[key] = folder
     return folder, True
+
+
+def fresh_folder(stem: str) -> Path:
+    """A new folder for one extraction, inside this process's scratch folder."""
+    return Path(tempfile.mkdtemp(prefix=f"{stem}_", dir=_scratch()))

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Mapping
 from ctypes import byref, c_void_p
@@ -19,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmpy import calloc, extract, free, read_model_description
+from fmpy import calloc, free, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
     FMU2Slave,
@@ -32,6 +31,7 @@ from fmpy.logging import addLoggerProxy
 
 from fmus.common import names as fmi_names
 from orchestrator.errors import CoSimError
+from orchestrator.fmu.extract import fresh_folder, unpack
 
 _KEYS = itertools.count(1)
 _LIVE: dict[int, FmuSlave] = {}
@@ -87,10 +87,8 @@ class FmuSlave:
         self.call_seconds = 0.0
         self.md = read_model_description(str(self.path))
         self._own_dir = unzip_dir is None
-        self.unzip_dir = Path(
-            extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="dps_fmu_"))
-            if unzip_dir is None
-            else unzip_dir
+        self.unzip_dir = (
+            unpack(self.path, fresh_folder(self.path.stem)) if unzip_dir is None else unzip_dir
         )
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.variables = {v.name: v for v in self.md.modelVariables}

@@ -42,6 +42,10 @@ CONNECTIONS: tuple[Connection, ...] = (
     Connection("plant", "w_plus", "agents", "w_plus"),
 )
 
+#: Parameters both models hold that must agree: the sensor box and the guidance law use the
+#: same half-width, and the walls the same domain.
+SHARED_PARAMETERS: tuple[str, ...] = ("l", "eps")
+
 #: The model of each slave name, in the order Gauss–Seidel steps them.
 MODEL_CLASSES: dict[str, type[Model]] = {"plant": PlantModel, "agents": AgentsModel}
 

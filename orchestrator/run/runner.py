@@ -14,7 +14,13 @@ import numpy as np
 from orchestrator.errors import CoSimError
 from orchestrator.fmu.extract import extracted
 from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
-from orchestrator.run.coupling import MODEL_CLASSES, Coupling, layouts_for, recorded_variables
+from orchestrator.run.coupling import (
+    MODEL_CLASSES,
+    SHARED_PARAMETERS,
+    Coupling,
+    layouts_for,
+    recorded_variables,
+)
 from orchestrator.run.direct import direct_slave
 from orchestrator.run.master import (
     ALGORITHMS,
@@ -87,20 +93,21 @@ def _check_sizes(case: Case, slaves: dict[str, Slave], k_fmu: int) -> None:
         )
 
 
-def _check_eps(slaves: dict[str, Slave]) -> None:
-    """The plant's and the agents' eps agree (read back from the FMUs after setting them)."""
-    eps_p = float(slaves["plant"].get(("eps",))[0])
-    eps_a = float(slaves["agents"].get(("eps",))[0])
-    if eps_p != eps_a:
-        raise CoSimError(
-            "master",
-            "check",
-            3,
-            [
-                f"the plant's eps = {eps_p:g} and the agents' eps = {eps_a:g} differ: the sensor "
-                "box and the guidance law must use the same half-width"
-            ],
-        )
+def _check_shared(slaves: dict[str, Slave]) -> None:
+    """The parameters both FMUs hold agree (read back from the FMUs after setting them)."""
+    for name in SHARED_PARAMETERS:
+        p = float(slaves["plant"].get((name,))[0])
+        a = float(slaves["agents"].get((name,))[0])
+        if p != a:
+            raise CoSimError(
+                "master",
+                "check",
+                3,
+                [
+                    f"the plant's {name} = {p:g} and the agents' {name} = {a:g} differ: both "
+                    "FMUs hold it and it must be the same (the box, the walls)"
+                ],
+            )
 
 
 def make_algorithm(scheme: str, interpolate: bool) -> Algorithm:
@@ -179,7 +186,7 @@ def run_case(
             slave.setup(m.start_time)
         for name, slave in slaves.items():
             slave.set_parameters(case.parameters(name))
-        _check_eps(slaves)
+        _check_shared(slaves)
         observers: list[Observer] = [
             recorder,
             ProgressBar(f"{case.name} ({engine})", enabled=progress),

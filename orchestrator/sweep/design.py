@@ -21,6 +21,7 @@ from fmus.common import names
 from fmus.common.errors import ConfigError
 from orchestrator.config.scenario import (
     Case,
+    Limits,
     MasterSettings,
     ScenarioError,
     expand_agents,
@@ -147,7 +148,13 @@ def _sample(
         return Sample(index, run_id, values, None, str(exc))
     try:
         case = resolve_case(
-            run_id, f"{description}; {text}", master, plant, agents, plan.scenario.path.parent
+            run_id,
+            f"{description}; {text}",
+            master,
+            plant,
+            agents,
+            plan.scenario.path.parent,
+            plan.limits,
         )
     except ScenarioError as exc:
         # resolve_case names the case; the run id is the manifest row's own.
@@ -155,13 +162,15 @@ def _sample(
     return Sample(index, run_id, values, case, None)
 
 
-def load_sweep(path: str | Path, overrides: dict[str, Any] | None = None) -> Sweep:
+def load_sweep(
+    path: str | Path, overrides: dict[str, Any] | None = None, limits: Limits | None = None
+) -> Sweep:
     """Read and validate a sweep file; every sample of its design is resolved.
 
     `overrides` ({"master.stop_time": 2.0}, …) are added to the file's [overrides] table (and
     win over it), as `dps-cosim sweep --set` does.
     """
-    plan = read_plan(path, overrides)
+    plan = read_plan(path, overrides, limits)
     if plan.design == "factorial":
         count = math.prod(len(p.values) for p in plan.params)
         if count > MAX_RUNS:

@@ -38,7 +38,7 @@ from rich.progress import (
 )
 
 from orchestrator.config.sweep import COSTS, short_value
-from orchestrator.files import write_text
+from orchestrator.files import remove_stale, write_text
 from orchestrator.report.heatmap import best_row, draw_heatmap
 from orchestrator.run.runner import fmus_for
 from orchestrator.sweep.manifest import Row, read_manifest, write_manifest
@@ -222,6 +222,9 @@ def run_sweep(
     out_dir = Path(out_dir)
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
+    # A killed sweep may have left temporary files of the atomic writer behind.
+    remove_stale(runs_dir)
+    remove_stale(out_dir)
     params = [p.path for p in sweep.params]
     rows = {s.run_id: Row.of(s) for s in sweep.samples}
     result = SweepResult(sweep, out_dir, cost, list(rows.values()))

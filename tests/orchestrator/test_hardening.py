@@ -1,0 +1,288 @@
+"""The command line against bad files, as an attacker or a careless user would give them: each
+is refused (exit 2, one line, no traceback) or survived, nothing is written outside --out, and
+no file's content reaches the output. Numbered as the defects of the hardening issue."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import zipfile
+from pathlib import Path
+
+import pytest
+from helpers import PAPER, ROOT, cli
+
+from orchestrator.files import TMP_MARK, atomic_path, remove_stale
+
+SHORT = PAPER.read_text().replace("stop_time = 20.0", "stop_time = 0.05")
+
+
+def scenario(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text) if isinstance(text, str) else path.write_bytes(text)
+    return path
+
+
+def refused(res, *phrases: str) -> None:
+    """Exit 2 with the phrases on stderr, and no Python traceback anywhere."""
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "Traceback" not in res.stdout + res.stderr, res.stderr
+    for phrase in phrases:
+        assert phrase in res.stderr, res.stderr
+
+
+def tree(folder: Path) -> set[Path]:
+    return {p for p in folder.rglob("*")} if folder.exists() else set()
+
+
+# -- 1. output that escapes --out ----------------------------------------------------------------
+@pytest.mark.parametrize(
+    "text",
+    [
+        '[cases."../../ESCAPED_CASE"]\n',
+        '[cases."/tmp/ESCAPED_ABS"]\n',
+        '[scenario]\nname = "../../../X"\n[cases.a]\n',
+        '[cases."a/b"]\n',
+        '[cases.".hidden"]\n',
+    ],
+)
+def test_names_that_are_not_one_safe_path_component_are_refused(tmp_path, text):
+    work = tmp_path / "deep" / "er" / "work"
+    work.mkdir(parents=True)
+    path = scenario(work, "[master]\nstop_time = 0.05\n" + text)
+    before = tree(tmp_path)
+    res = cli(
+        "run",
+        str(path),
+        "--engine",
+        "direct",
+        "--out",
+        str(work / "out"),
+        cwd=work,
+    )
+    refused(res, "is refused: a name is 1 to 100 letters, digits")
+    assert tree(tmp_path) - before == set()
+    assert not Path("/tmp/ESCAPED_ABS").exists()
+
+
+def test_a_sweep_name_that_escapes_is_refused(tmp_path):
+    path = tmp_path / "w.toml"
+    path.write_text(
+        f'[sweep]\nname = "../../ESCAPED"\nscenario = "{PAPER}"\ncase = "mobile"\n'
+        '[parameters]\n"agents.p" = [1.0]\n'
+    )
+    refused(cli("sweep", str(path), "--out", str(tmp_path / "o"), cwd=tmp_path), "[sweep] name")
+    assert not (tmp_path.parent / "ESCAPED").exists()
+
+
+# -- 3. resource bombs ---------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("extra", "phrases"),
+    [
+        ("plant = { tau = 1e6 }", ("the delay history needs 149 GiB", "--max-memory")),
+        ("plant = { dt_max = 1e-12 }", ("internal steps of the plant", "--max-internal-steps")),
+        ("agents = { dt_max = 1e-12 }", ("internal steps of the agents", "--max-internal-steps")),
+        ("master = { step = 1e-300 }", ("communication steps", "--max-steps")),
+        ("master = { stop_time = 1e9 }", ("communication steps", "--max-steps")),
+    ],
+)
+def test_a_run_past_the_limits_is_refused_naming_the_limit_and_its_option(tmp_path, extra, phrases):
+    text = f"[master]\nstop_time = 1.0\nstep = 0.01\n[cases.a]\n{extra}\n"
+    res = cli(
+        "run",
+        str(scenario(tmp_path, text)),
+        "--engine",
+        "direct",
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    refused(res, *phrases)
+
+
+def test_a_limit_raised_on_purpose_still_works(tmp_path):
+    text = "[master]\nstop_time = 0.1\nstep = 0.01\n[cases.a]\n"
+    path = scenario(tmp_path, text)
+    refused(
+        cli(
+            "run",
+            str(path),
+            "--engine",
+            "direct",
+            "--max-steps",
+            "5",
+            "--out",
+            str(tmp_path / "o"),
+            cwd=tmp_path,
+        ),
+        "more than the limit 5",
+    )
+    res = cli(
+        "run",
+        str(path),
+        "--engine",
+        "direct",
+        "--max-steps",
+        "10",
+        "--no-figures",
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+
+
+# -- 4. tracebacks instead of errors -------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("content", "phrase"),
+    [
+        (b"[master]\nstop_time = \xff\xfe\n", "not UTF-8 text (line 2, column 13: byte 21"),
+        ("x = " + "[" * 100_000 + "]" * 100_000 + "\n", "nest too deeply"),
+        ("[master]\nn_agents = 9223372036854775807\n[cases.a]\n", "must be in 1..64"),
+        ("", "the file is empty"),
+    ],
+)
+def test_bad_bytes_deep_nesting_huge_numbers_and_empty_files_are_one_line_errors(
+    tmp_path, content, phrase
+):
+    res = cli(
+        "run",
+        str(scenario(tmp_path, content)),
+        "--engine",
+        "direct",
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    refused(res, phrase)
+    assert len(res.stderr.strip().splitlines()) <= 3, res.stderr  # one message, wrapped at most
+
+
+@pytest.mark.parametrize("target", ["dir", "/dev/zero", "big"])
+def test_a_sweep_whose_scenario_is_not_a_small_regular_file_is_refused(tmp_path, target):
+    if target == "dir":
+        (tmp_path / "dir").mkdir()
+    if target == "big":
+        (tmp_path / "big").write_bytes(b"#" * (2 << 20))
+    path = tmp_path / "w.toml"
+    path.write_text(f'[sweep]\nscenario = "{target}"\n[parameters]\n"agents.p" = [1.0]\n')
+    phrase = "larger than 1 MiB" if target == "big" else "is not a regular file"
+    refused(cli("sweep", str(path), "--out", str(tmp_path / "o"), cwd=tmp_path), phrase)
+
+
+@pytest.mark.parametrize(
+    ("member", "mode"), [("/abs/evil.txt", 0o100644), ("resources/link", 0o120777)]
+)
+def test_an_fmu_archive_with_an_absolute_or_link_member_is_refused(
+    tmp_path, paper_fmus, member, mode
+):
+    fmus = tmp_path / "crafted"
+    shutil.copytree(paper_fmus["plant"].parent, fmus)
+    with zipfile.ZipFile(fmus / "DpsPlant.fmu", "a") as zf:
+        info = zipfile.ZipInfo(member)
+        info.external_attr = mode << 16
+        zf.writestr(info, "/etc/passwd")
+    path = scenario(tmp_path, SHORT)
+    res = cli(
+        "run",
+        str(path),
+        "--case",
+        "fixed",
+        "--fmus",
+        str(fmus),
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    refused(res, "FMU refused", repr(member))
+    assert not Path("/abs/evil.txt").exists()
+
+
+# -- 5. messages altered by Rich markup and emoji --------------------------------------------------------
+@pytest.mark.parametrize("law", ["fast:x:slow :thumbs_up:", "daemon:x:1", "[red]x[/red]"])
+def test_user_values_are_printed_as_they_are(tmp_path, law):
+    res = cli(
+        "run",
+        str(scenario(tmp_path, f'[cases.a]\nagents = {{ law = "{law}" }}\n')),
+        "--engine",
+        "direct",
+        cwd=tmp_path,
+    )
+    refused(res, f"unknown value {law!r}")
+    assert "❌" not in res.stderr and "👍" not in res.stderr
+
+
+# -- 6. coupled parameters that disagree ------------------------------------------------------------------
+def test_a_parameter_both_fmus_hold_must_agree(tmp_path):
+    text = SHORT + "\n[cases.bad_l]\nagents = { l = 2.0 }\n"
+    res = cli(
+        "run",
+        str(scenario(tmp_path, text)),
+        "--case",
+        "bad_l",
+        "--engine",
+        "direct",
+        "--no-figures",
+        "--out",
+        str(tmp_path / "o"),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "the plant's l = 1 and the agents' l = 2 differ" in res.stdout
+
+
+# -- 7. files left half-done or behind -----------------------------------------------------------------------
+def test_a_failed_write_leaves_no_file_under_its_final_name(tmp_path):
+    target = tmp_path / "fig.png"
+
+    def draw_and_die() -> None:
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"\x89PNG half")
+            raise RuntimeError("killed while drawing")
+
+    with pytest.raises(RuntimeError):
+        draw_and_die()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_results_get_the_umask_mode_not_0600(tmp_path):
+    path = scenario(tmp_path, SHORT)
+    old = os.umask(0o022)
+    try:
+        res = cli(
+            "run",
+            str(path),
+            "--case",
+            "fixed",
+            "--engine",
+            "direct",
+            "--no-figures",
+            "--out",
+            str(tmp_path / "o"),
+            cwd=tmp_path,
+        )
+    finally:
+        os.umask(old)
+    assert res.returncode == 0, res.stderr
+    for name in ("fixed/results.csv", "summary.json", "summary.md"):
+        assert stat.S_IMODE((tmp_path / "o" / name).stat().st_mode) == 0o644, name
+
+
+def test_stale_temporary_files_and_dead_processes_extractions_are_removed(tmp_path):
+    from orchestrator.fmu import extract
+
+    (tmp_path / f".results.csv.123.abcd{TMP_MARK}.csv").write_text("half")
+    (tmp_path / "keep.csv").write_text("whole")
+    assert [p.name for p in remove_stale(tmp_path)] == [f".results.csv.123.abcd{TMP_MARK}.csv"]
+    dead = tmp_path / "dps_fmus_999999999_x"
+    mine = tmp_path / f"dps_fmus_{os.getpid()}_y"
+    dead.mkdir()
+    mine.mkdir()
+    assert extract.remove_stale(tmp_path) == [dead]
+    assert mine.is_dir() and (tmp_path / "keep.csv").is_file()
+
+
+def test_the_repository_has_no_escaped_files():
+    # The tests above run in tmp_path; none may write next to the project.
+    assert not list(ROOT.glob("ESCAPED*")) and not list(ROOT.parent.glob("ESCAPED*"))
