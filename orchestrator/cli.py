@@ -65,8 +65,18 @@ MaxMemory = Annotated[
 ]
 
 
-def _limits(max_steps: int, max_internal_steps: int, max_memory: float) -> Limits:
-    return Limits(max_steps, max_internal_steps, max_memory)
+TableDirs = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--tables", help="a folder tables may also be read from, besides the scenario's (repeat)"
+    ),
+]
+
+
+def _limits(
+    max_steps: int, max_internal_steps: int, max_memory: float, tables: list[Path] | None
+) -> Limits:
+    return Limits(max_steps, max_internal_steps, max_memory, tuple(tables or ()))
 
 
 def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
@@ -139,6 +149,7 @@ def run(
     max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
     max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
+    tables: TableDirs = None,
     figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
     verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
@@ -148,7 +159,7 @@ def run(
     from orchestrator.report.summary import summary_dict, write_summary
     from orchestrator.run.runner import run_scenario
 
-    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory))
+    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables))
     for name in case or []:
         sc.case(name)
     out_dir = out or Path("results") / sc.name
@@ -256,6 +267,7 @@ def analyze(
     max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
     max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
+    tables: TableDirs = None,
     grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
 ) -> None:
     """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map
@@ -264,7 +276,9 @@ def analyze(
     from orchestrator.report.analysis import analyze_case
     from orchestrator.run.runner import fmus_for, run_case
 
-    c = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory)).case(case)
+    c = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables)).case(
+        case
+    )
     paths = fmus_for(c, fmus) if engine == Engine.fmi else None
     run = run_case(c, engine, paths, sink=_sink(False), progress=True)
     if not run.ok:
@@ -337,6 +351,7 @@ def sweep(
     max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
     max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
+    tables: TableDirs = None,
     recycle: int = typer.Option(
         100, "--recycle", help="replace each worker process after this many runs (0: never)"
     ),
@@ -366,7 +381,7 @@ def sweep(
 
     if workers is not None and workers < 1:
         raise UsageError(f"--workers {workers}: at least one worker is needed")
-    sw = load_sweep(sweep_file, extra, _limits(max_steps, max_internal_steps, max_memory))
+    sw = load_sweep(sweep_file, extra, _limits(max_steps, max_internal_steps, max_memory, tables))
     out_dir = out or Path("results") / "sweeps" / sw.name
     if (out_dir / "manifest.csv").is_file() and not resume:
         console.print(
@@ -443,6 +458,7 @@ def export(
     max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
     max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
+    tables: TableDirs = None,
 ) -> None:
     """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim),
     into --out (default results/<scenario>/export/<case>)."""
@@ -450,7 +466,7 @@ def export(
     from orchestrator.export.systems import export_case
     from orchestrator.run.runner import fmus_for
 
-    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory))
+    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables))
     c = sc.case(case)
     paths = fmus_for(c, fmus)
     out_dir = out or Path("results") / sc.name / "export" / case
@@ -486,9 +502,25 @@ def _label(exc: BaseException) -> str:
 REFUSALS: tuple[type[BaseException], ...] = (UsageError, BuildError)
 
 
+def invoke(args: list[str] | None = None) -> int:
+    """Run one command (`args`, default sys.argv[1:]) and return its exit code: each kind of
+    error is turned into its code here, in this one place (a refused input → 2 with one line
+    on stderr; typer's own usage errors → 2; a failed case → 1)."""
+    try:
+        app(args=args, prog_name="dps-cosim")
+        return 0
+    except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except REFUSALS as exc:
+        # One line, never wrapped: a log or a script reads it whole.
+        err_console.print(
+            f"[red]{escape(_label(exc))}:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True
+        )
+        return 2
+
+
 def main() -> None:
-    """Entry point of the console script: runs the command and turns each kind of error into
-    its exit code, in this one place (a refused input → 2 with one line on stderr).
+    """Entry point of the console script: `invoke`, then leave with its exit code.
 
     The process leaves with os._exit once the command has finished and flushed: in a Python
     host, the exit-time teardown of pythonfmu's libraries has been seen to abort the process
@@ -496,17 +528,7 @@ def main() -> None:
     into a failed exit code. Everything the commands write is closed (and renamed into place)
     before this point.
     """
-    try:
-        app()
-        code = 0
-    except SystemExit as exc:  # typer ends every command (and usage errors) with sys.exit
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    except REFUSALS as exc:
-        # One line, never wrapped: a log or a script reads it whole.
-        err_console.print(
-            f"[red]{escape(_label(exc))}:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True
-        )
-        code = 2
+    code = invoke()
     from orchestrator.fmu.extract import remove_extractions
 
     remove_extractions()

@@ -105,18 +105,75 @@ class TableHistory:
 History = PaperHistory | ZeroHistory | ModeHistory | TableHistory
 
 
-def load_history_table(path: str | Path) -> TableHistory:
-    """Read a CSV whose header is `t, x1, x2, …` and whose rows are `t, φ(t,x1), φ(t,x2), …`."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError("history_table", f"file {str(p)!r} does not exist")
+#: The largest table read (a guard against /dev/zero and the like).
+MAX_TABLE_BYTES = 1 << 20
+
+
+def _inside(path: Path, root: Path) -> bool:
     try:
-        with p.open(encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-            xs = tuple(float(h) for h in header[1:])
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except (OSError, ValueError) as exc:
+        path.resolve().relative_to(root.resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def load_history_table(path: str | Path, roots: tuple[Path, ...] = ()) -> TableHistory:
+    """Read a CSV whose header is `t, x1, x2, …` and whose rows are `t, φ(t,x1), φ(t,x2), …`.
+
+    With `roots`, the file (its links resolved) must lie inside one of them. Errors name the
+    file, the line and the column, never the file's content.
+    """
+    p = Path(path)
+    if roots and not any(_inside(p, r) for r in roots):
         raise ConfigError(
-            "history_table", f"cannot read {str(p)!r}: {exc}; expected a CSV 't, x1, x2, …'"
-        ) from exc
-    return TableHistory(times=tuple(data[:, 0]), xs=xs, values=tuple(tuple(r) for r in data[:, 1:]))
+            "history_table",
+            f"{str(p)!r} is outside {', '.join(repr(str(r)) for r in roots)}: a table is read "
+            "only from inside the folder it is given in (an FMU: its resources; a scenario: its "
+            "own folder or one named with --tables)",
+        )
+    if not p.is_file():
+        raise ConfigError("history_table", f"file {str(p)!r} does not exist or is not a file")
+    try:
+        with p.open("rb") as fh:
+            data = fh.read(MAX_TABLE_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError("history_table", f"cannot read {str(p)!r}: {exc.strerror}") from None
+    if len(data) > MAX_TABLE_BYTES:
+        raise ConfigError("history_table", f"{str(p)!r} is larger than 1 MiB")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        at = data.count(b"\n", 0, exc.start) + 1
+        raise ConfigError("history_table", f"{p.name}: line {at} is not UTF-8 text") from None
+    lines = [(k + 1, ln) for k, ln in enumerate(text.splitlines()) if ln.strip()]
+    if len(lines) < 2:
+        raise ConfigError("history_table", f"{p.name}: needs a header `t, x1, x2, …` and rows")
+
+    def numbers(number: int, line: str, first: int) -> list[float]:
+        out = []
+        for col, cell in enumerate(line.split(",")[first:], start=first + 1):
+            try:
+                out.append(float(cell))
+            except ValueError:
+                raise ConfigError(
+                    "history_table",
+                    f"{p.name}: line {number}, column {col}: not a number; expected a CSV "
+                    "'t, x1, x2, …' with rows 't, φ(t,x1), …'",
+                ) from None
+        return out
+
+    head_no, head = lines[0]
+    xs = numbers(head_no, head, 1)
+    rows = []
+    for number, line in lines[1:]:
+        row = numbers(number, line, 0)
+        if len(row) != len(xs) + 1:
+            raise ConfigError(
+                "history_table",
+                f"{p.name}: line {number} has {len(row)} values, the header {len(xs) + 1}",
+            )
+        rows.append(row)
+    data_ = np.asarray(rows, dtype=float)
+    return TableHistory(
+        times=tuple(data_[:, 0]), xs=tuple(xs), values=tuple(tuple(r) for r in data_[:, 1:])
+    )

@@ -101,7 +101,7 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "history_table", "", "CSV 't, x1, x2, ...' for the 'table' history (relative to resources)",
-        rule="CSV path, absolute or relative to resources",
+        rule="CSV path relative to the FMU's resources (and inside them)",
         doc="`table`: header `t, x1, x2, …`, rows `t, φ(t,x1), …`, covering [−τ_max, 0]",
     ),
     ParamSpec(
@@ -131,7 +131,7 @@ def _delay(q: Mapping[str, Any]) -> DelayProfile:
     return TableDelay(*parse_table("tau_table", q["tau_table"]))
 
 
-def _history(q: Mapping[str, Any], base: Path | None) -> History:
+def _history(q: Mapping[str, Any], base: Path | None, roots: tuple[Path, ...]) -> History:
     kind = q["history"]
     if kind == "paper":
         return PaperHistory()
@@ -144,14 +144,20 @@ def _history(q: Mapping[str, Any], base: Path | None) -> History:
     path = Path(q["history_table"])
     if not path.is_absolute() and base is not None:
         path = base / path
-    return load_history_table(path)
+    return load_history_table(path, roots or ((base,) if base is not None else ()))
 
 
 def plant_config(
-    q: Mapping[str, Any], n_agents: int, n_profile: int, base: Path | None = None
+    q: Mapping[str, Any],
+    n_agents: int,
+    n_profile: int,
+    base: Path | None = None,
+    roots: tuple[Path, ...] = (),
 ) -> PlantConfig:
-    """The PlantConfig of a full, spec-checked parameter mapping (FMI names); a relative
-    history_table resolves against `base`. The one place a PlantConfig is built."""
+    """The PlantConfig of a full, spec-checked parameter mapping (FMI names). A relative
+    history_table resolves against `base`, and the table must lie inside one of `roots`
+    (default: inside `base`; an FMU passes its resources folder). The one place a PlantConfig
+    is built."""
     v = structured(q, PLANT_PARAMETERS, {"n": n_agents, "K": n_profile})
     # A tau_table is checked whatever the profile: every parameter against its own bounds.
     TableDelay(*parse_table("tau_table", v["tau_table"]))
@@ -159,6 +165,6 @@ def plant_config(
         n_agents=n_agents,
         n_profile=n_profile,
         delay=_delay(v),
-        history=_history(v, base),
+        history=_history(v, base, roots),
         **{k: v[k] for k in ("l", "a1", "a2", "a3", "eps", "n_cells", "dt_max", "sensor")},
     )

@@ -16,6 +16,7 @@ resolved into a frozen `Case` whose two configs are built (and so checked) once.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -121,6 +122,8 @@ class Limits:
     max_internal_steps: int = 100_000_000
     #: memory of the plant's delay history, in MiB (--max-memory)
     max_memory_mib: float = 2048.0
+    #: folders a table may be read from besides the scenario's own (--tables)
+    table_dirs: tuple[Path, ...] = ()
 
     def check(self, case: Case) -> None:
         """ConfigError naming the first limit `case` is past."""
@@ -280,25 +283,38 @@ class Case:
     plant: dict[str, Any]
     agents: dict[str, Any]
     base_dir: Path | None = None
+    #: folders tables may be read from: the scenario's own and those named with --tables
+    table_roots: tuple[Path, ...] = ()
 
     @cached_property
     def plant_config(self) -> PlantConfig:
         """The plant's config (built once per case)."""
         m = self.master
-        return plant_config(self.plant, m.n_agents, m.profile_points, self.base_dir)
+        return plant_config(
+            self.plant, m.n_agents, m.profile_points, self.base_dir, self.table_roots
+        )
 
     @cached_property
     def agents_config(self) -> AgentsConfig:
         """The agents' config (built once per case)."""
         return agents_config(self.agents, self.master.n_agents)
 
+    def files(self, slave: str) -> dict[str, Path]:
+        """The files a slave reads from its resources folder: {name there: the source}. A
+        table is named by its content (tables/<sha256>.csv), so copies never clash."""
+        table = self.plant.get("history_table") if slave == "plant" else None
+        if not table or self.plant["history"] != "table":
+            return {}
+        source = Path(table) if self.base_dir is None else self.base_dir / table
+        digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+        return {f"tables/{digest}.csv": source.resolve()}
+
     def parameters(self, slave: str) -> dict[str, Any]:
-        """What a slave is given: its parameters, table paths made absolute (so an FMU, which
-        resolves relative paths against its own resources, reads the scenario's file)."""
+        """What a slave is given: its parameters, with a table named as `files` puts it in the
+        slave's resources (an FMU reads tables only from inside its resources)."""
         params = dict(self.plant if slave == "plant" else self.agents)
-        table = params.get("history_table")
-        if table and self.base_dir is not None and not Path(table).is_absolute():
-            params["history_table"] = str((self.base_dir / table).resolve())
+        for name in self.files(slave):
+            params["history_table"] = name
         return params
 
 
@@ -321,9 +337,11 @@ def resolve_case(
     except TypeError as exc:  # an unknown setting, from a caller that did not validate
         raise ScenarioError(f"case {name!r}: [master] {exc}") from exc
     n, k = settings.n_agents, settings.profile_points
+    limits = limits or Limits()
+    roots = (*([base_dir] if base_dir is not None else []), *limits.table_dirs)
     try:
         plant_params = full_parameters(PLANT_PARAMETERS, {"n": n, "K": k}, plant)
-        plant_config(plant_params, n, k, base_dir)
+        plant_config(plant_params, n, k, base_dir, roots)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [plant] {exc}") from exc
     try:
@@ -332,9 +350,9 @@ def resolve_case(
         agents_config(agents_params, n)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [agents] {exc}") from exc
-    case = Case(name, description, settings, plant_params, agents_params, base_dir)
+    case = Case(name, description, settings, plant_params, agents_params, base_dir, roots)
     try:
-        (limits or Limits()).check(case)
+        limits.check(case)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: {exc}") from exc
     return case

@@ -273,6 +273,21 @@ def osp_document(
     return _xml_bytes(root)
 
 
+def with_files(fmu: Path, files: Mapping[str, Path], target: Path) -> None:
+    """Write `fmu` to `target` with each source added as resources/<name> (a plain copy when
+    there are none)."""
+    if not files:
+        shutil.copyfile(fmu, target)
+        return
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        added = {f"resources/{name}" for name in files}
+        for info in src.infolist():
+            if info.filename not in added:
+                dst.writestr(info, src.read(info))
+        for name, source in files.items():
+            dst.write(source, f"resources/{name}")
+
+
 def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     """Write `<case>.ssp`, `OspSystemStructure.xml` and copies of both FMUs into out_dir."""
     out_dir = Path(out_dir)
@@ -289,17 +304,18 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     ssd = ssd_document(case, variables, in_archive, system_name=case.name)
     osp = osp_document(case, variables, names)
 
+    # The FMUs as the case needs them: with its tables inside their resources.
+    copies = {}
+    for c in COMPONENTS:
+        copies[c] = out_dir / names[c]
+        with atomic_path(copies[c]) as tmp:
+            with_files(fmus[c], case.files(c), tmp)
     ssp_path = out_dir / f"{case.name}.ssp"
     with atomic_path(ssp_path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", ssd)
         for c in COMPONENTS:
             # FMUs are zips already: store them as they are.
-            zf.write(fmus[c], in_archive[c], compress_type=zipfile.ZIP_STORED)
-    copies = {}
-    for c in COMPONENTS:
-        copies[c] = out_dir / names[c]
-        with atomic_path(copies[c]) as tmp:
-            shutil.copyfile(fmus[c], tmp)
+            zf.write(copies[c], in_archive[c], compress_type=zipfile.ZIP_STORED)
     osp_path = out_dir / OSP_FILE
     with atomic_path(osp_path) as tmp:
         tmp.write_bytes(osp)

@@ -19,8 +19,13 @@ import stat
 import tempfile
 import zipfile
 from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING
 
 from orchestrator.errors import UsageError
+from orchestrator.files import atomic_path, inside
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 #: (resolved FMU path, mtime in ns) → the folder it was extracted to, in this process.
 _EXTRACTED: dict[tuple[str, int], Path] = {}
@@ -131,3 +136,16 @@ def extracted(path: str | Path) -> tuple[Path, bool]:
 def fresh_folder(stem: str) -> Path:
     """A new folder for one extraction, inside this process's scratch folder."""
     return Path(tempfile.mkdtemp(prefix=f"{stem}_", dir=_scratch()))
+
+
+def place_files(resources: Path, files: Mapping[str, Path]) -> None:
+    """Copy each source to resources/<name> (names are relative and content-addressed, so a
+    copy already there is the same file)."""
+    for name, source in files.items():
+        target = Path(resources) / name
+        if not inside(target, resources):
+            raise ArchiveError(f"{name!r}: a file for the FMU must go inside its resources")
+        if not target.is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_path(target) as tmp:
+                shutil.copyfile(source, tmp)

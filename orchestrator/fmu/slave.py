@@ -31,7 +31,7 @@ from fmpy.logging import addLoggerProxy
 
 from fmus.common import names as fmi_names
 from orchestrator.errors import CoSimError
-from orchestrator.fmu.extract import fresh_folder, unpack
+from orchestrator.fmu.extract import fresh_folder, place_files, unpack
 
 _KEYS = itertools.count(1)
 _LIVE: dict[int, FmuSlave] = {}
@@ -69,7 +69,8 @@ class FmuSlave:
 
     With `unzip_dir` an existing extraction of the FMU is used (and kept when the slave is
     freed); without it the FMU is extracted into a temporary folder removed on free. `sink`
-    gets each message as the FMU logs it (e.g. to show it to the user).
+    gets each message as the FMU logs it (e.g. to show it to the user). `files` ({name: source})
+    are copied into the FMU's resources before it is instantiated (a case's tables).
     """
 
     def __init__(
@@ -79,6 +80,7 @@ class FmuSlave:
         sink: LogSink | None = None,
         unzip_dir: Path | None = None,
         logging_on: bool = True,
+        files: Mapping[str, Path] | None = None,
     ) -> None:
         self.path = Path(path)
         self.name = self.instance_name = name
@@ -90,6 +92,7 @@ class FmuSlave:
         self.unzip_dir = (
             unpack(self.path, fresh_folder(self.path.stem)) if unzip_dir is None else unzip_dir
         )
+        place_files(self.unzip_dir / "resources", files or {})
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.n_agents = len(self.names("theta"))

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from orchestrator.errors import CoSimError
-from orchestrator.fmu.extract import extracted
+from orchestrator.fmu.extract import extracted, fresh_folder, place_files
 from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
 from orchestrator.run.coupling import (
     MODEL_CLASSES,
@@ -137,7 +137,9 @@ def make_slaves(
         try:
             dirs = unzip_dirs or {}
             for model in MODEL_CLASSES:
-                slaves[model] = FmuSlave(fmus[model], model, sink, unzip_dir=dirs.get(model))
+                slaves[model] = FmuSlave(
+                    fmus[model], model, sink, unzip_dir=dirs.get(model), files=case.files(model)
+                )
             plant = slaves["plant"]
             assert isinstance(plant, FmuSlave)
             _check_sizes(case, slaves, len(plant.names("w_profile")))
@@ -147,7 +149,14 @@ def make_slaves(
             raise
         return slaves
     if engine == Engine.direct:
-        return {name: direct_slave(name, n, k, sink=sink) for name in MODEL_CLASSES}
+        slaves = {}
+        for name in MODEL_CLASSES:
+            files = case.files(name)
+            resources = fresh_folder(f"direct_{name}") if files else None
+            if resources is not None:
+                place_files(resources, files)
+            slaves[name] = direct_slave(name, n, k, sink=sink, resources=resources)
+        return slaves
     raise ValueError(f"unknown engine {engine!r}; engines are {', '.join(ENGINES)}")
 
 

@@ -227,3 +227,12 @@ def test_units_are_declared_with_si_base_units(request, fixture):
         assert unit in units
     assert units.get("N") == {"kg": "1", "m": "1", "s": "-2"} or fixture == "plant_fmu"
     assert units["m"] == {"m": "1"}
+
+
+@pytest.mark.parametrize("table", ["/etc/passwd", "../../../../etc/passwd"])
+def test_the_history_table_is_read_only_from_inside_the_resources(plant_fmu, table):
+    with pytest.raises(FmuError) as err:
+        start(plant_fmu, {"history": "table", "history_table": table})
+    text = " ".join(err.value.messages)
+    assert err.value.status == 3 and "history_table" in text and "outside" in text, text
+    assert "root:" not in text and "daemon" not in text

@@ -286,3 +286,108 @@ def test_stale_temporary_files_and_dead_processes_extractions_are_removed(tmp_pa
 def test_the_repository_has_no_escaped_files():
     # The tests above run in tmp_path; none may write next to the project.
     assert not list(ROOT.glob("ESCAPED*")) and not list(ROOT.parent.glob("ESCAPED*"))
+
+
+# -- 2. a file's content in the errors ------------------------------------------------------------------
+SECRET = "daemon:x:1:1:the secret content:/usr/sbin:/usr/sbin/nologin"
+
+
+def table_case(table: str) -> str:
+    return SHORT + f'\n[cases.tab]\nplant = {{ history = "table", history_table = "{table}" }}\n'
+
+
+def test_a_table_outside_the_scenarios_folder_is_refused_unread(tmp_path):
+    res = cli(
+        "run",
+        str(scenario(tmp_path, table_case("/etc/passwd"))),
+        "--case",
+        "tab",
+        "--engine",
+        "direct",
+        cwd=tmp_path,
+    )
+    refused(res, "history_table", "is outside")
+    assert "daemon:" not in res.stderr and "root:x:" not in res.stderr
+
+
+@pytest.mark.parametrize("name", ["table.csv", "manifest.csv"])
+def test_a_table_that_does_not_parse_is_named_with_line_and_column_never_its_content(
+    tmp_path, name
+):
+    (tmp_path / name).write_text(f"t, 0.0, 1.0\n{SECRET}\n")
+    res = cli(
+        "run",
+        str(scenario(tmp_path, table_case(name))),
+        "--case",
+        "tab",
+        "--engine",
+        "direct",
+        cwd=tmp_path,
+    )
+    refused(res, f"{name}: line 2, column 1: not a number")
+    assert "the secret content" not in res.stderr and "daemon" not in res.stderr
+
+
+def test_a_folder_named_with_tables_may_be_read_and_its_content_still_never_shown(tmp_path):
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    (outside / "bad.csv").write_text(f"t, {SECRET}\n0, 1\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    path = scenario(work, table_case(str(outside / "bad.csv")))
+    refused(cli("run", str(path), "--case", "tab", "--engine", "direct", cwd=work), "outside")
+    res = cli(
+        "run", str(path), "--case", "tab", "--engine", "direct", "--tables", str(outside), cwd=work
+    )
+    refused(res, "bad.csv: line 1, column 2: not a number")
+    assert "the secret content" not in res.stderr
+
+
+def test_a_good_table_runs_the_same_in_both_engines_and_travels_in_the_export(tmp_path, paper_fmus):
+    import numpy as np
+    from fmpy.util import read_csv
+
+    xs = np.linspace(0.0, 1.0, 11)
+    rows = [", ".join(["t", *(f"{x:g}" for x in xs)])]
+    for t in (-2.0, 0.0):
+        rows.append(", ".join([f"{t:g}", *(f"{np.sin(np.pi * x) * (1 + t / 4):.6f}" for x in xs)]))
+    (tmp_path / "phi.csv").write_text("\n".join(rows) + "\n")
+    path = scenario(tmp_path, table_case("phi.csv"))
+    fmus = str(paper_fmus["plant"].parent)
+    for engine in ("fmi", "direct"):
+        res = cli(
+            "run",
+            str(path),
+            "--case",
+            "tab",
+            "--engine",
+            engine,
+            "--fmus",
+            fmus,
+            "--no-figures",
+            "--out",
+            str(tmp_path / engine),
+            cwd=tmp_path,
+        )
+        assert res.returncode == 0, res.stdout + res.stderr
+    a = read_csv(tmp_path / "fmi" / "tab" / "results.csv")
+    b = read_csv(tmp_path / "direct" / "tab" / "results.csv")
+    # The same table in both engines: the same field at t0, then the direct engine's finer
+    # coupling (8 substeps) differs from the FMI master's by far less than the field changes.
+    assert a["w_norm"][0] > 0.1 and a["w_norm"][0] == b["w_norm"][0]
+    assert np.allclose(a["w_norm"], b["w_norm"], rtol=1e-4)
+    res = cli(
+        "export",
+        str(path),
+        "--case",
+        "tab",
+        "--fmus",
+        fmus,
+        "--out",
+        str(tmp_path / "x"),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    with zipfile.ZipFile(tmp_path / "x" / "DpsPlant.fmu") as z:
+        tables = [n for n in z.namelist() if n.startswith("resources/tables/")]
+    assert len(tables) == 1 and tables[0].endswith(".csv")
