@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.agents.core import AgentsCore
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
-from fmus.common.model import INTERNAL, Dep, Model, Var, param
+from fmus.common.model import INTERNAL, Dep, Model, Var, params
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -19,7 +19,7 @@ _FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))
 
 VARIABLES: tuple[Var, ...] = (
     *INTERNAL,
-    *(param(s) for s in AGENTS_PARAMETERS),
+    *params(AGENTS_PARAMETERS),
     Var(
         "y", "input", "sensor reading y_i (from the plant) (agent {i})", shape=_AGENT,
         derivative=True, doc="sensor reading yi (from the plant)", doc_unit="m·[w]",

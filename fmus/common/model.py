@@ -23,6 +23,7 @@ import numpy as np
 
 from fmus.common import names
 from fmus.common.errors import ConfigError, InputError
+from fmus.common.params import CODE_SUFFIX, code_spec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -108,6 +109,16 @@ def param(spec: ParamSpec) -> Var:
         spec=spec,
         doc=spec.doc,
     )
+
+
+def params(specs: Iterable[ParamSpec]) -> tuple[Var, ...]:
+    """The parameter variables of specs, each choice followed by its Integer twin (code_spec)."""
+    out: list[Var] = []
+    for spec in specs:
+        out.append(param(spec))
+        if spec.choices:
+            out.append(param(code_spec(spec)))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -255,6 +266,8 @@ class Model(ABC):
         self.warnings: list[str] = []
         self._fresh = False
         self._access: dict[tuple[int, bytes], _Access] = {}
+        #: choice codes set after their names (their errors are reported first)
+        self._codes_set_last: set[str] = set()
         self._set_defaults()
 
     # -- values ---------------------------------------------------------------------------------
@@ -351,7 +364,32 @@ class Model(ABC):
             e = self.layout.elements[int(np.asarray(vrs)[causes == _PARAM][0])]
             raise ConfigError(e.name, "is a fixed parameter and cannot change after initialisation")
 
+    def _sync_choices(self, bases: frozenset[str]) -> None:
+        """A choice and its code always read the same: the one just set sets the other."""
+        for base in bases:
+            var = self.layout.var(base)
+            if var.spec is None:
+                continue
+            if var.spec.choices:
+                name, code = base, base + CODE_SUFFIX
+                self._codes_set_last.discard(code)
+                text = self.block(name)
+                if text in var.spec.choices:
+                    self.ints[self.layout.blocks[code][1]] = var.spec.choices.index(text) + 1
+                else:  # refused at initialisation, by the choice's own check
+                    self.ints[self.layout.blocks[code][1]] = 0
+            elif base.endswith(CODE_SUFFIX) and base[: -len(CODE_SUFFIX)] in self.layout.blocks:
+                choice = self.layout.var(base[: -len(CODE_SUFFIX)]).spec
+                assert choice is not None
+                self._codes_set_last.add(base)
+                k = int(self.block(base))
+                slot = self.layout.blocks[choice.name][1].start
+                # An unknown code keeps its number; the code's own check refuses it at
+                # initialisation, and the choice then reads "" (no name for it).
+                self.strings[slot] = choice.choices[k - 1] if 1 <= k <= len(choice.choices) else ""
+
     def _after_set(self, access: _Access, vrs: Any) -> None:
+        self._sync_choices(access.bases)
         causes = self.layout.vr_causality[np.asarray(vrs, dtype=np.int64)]
         if (causes == _PARAM).any():
             self.core = None
@@ -427,8 +465,10 @@ class Model(ABC):
         self.start_time = float(start_time)
 
     def check_parameters(self) -> None:
-        """Every parameter against its own spec, whether the active options use it or not."""
-        for e in self.layout.elements:
+        """Every parameter against its own spec, whether the active options use it or not. A
+        code set out of range leaves its choice without a name: the code is reported."""
+        codes_first = [self.layout.by_name[n] for n in self._codes_set_last]
+        for e in codes_first + list(self.layout.elements):
             if e.var.causality == "parameter":
                 assert e.var.spec is not None
                 e.var.spec.check(self._element_value(e), e.name)

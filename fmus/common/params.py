@@ -167,6 +167,25 @@ def structured(
     return out
 
 
+#: The suffix of the Integer twin of a choice parameter (law → law_code).
+CODE_SUFFIX = "_code"
+
+
+def code_spec(choice: ParamSpec) -> ParamSpec:
+    """The Integer twin of a choice (String) parameter: its choices numbered from 1, for the
+    tools that drop String parameters. Setting either sets both; they always read the same."""
+    listed = ", ".join(f"{k + 1} {c}" for k, c in enumerate(choice.choices))
+    return ParamSpec(
+        choice.name + CODE_SUFFIX,
+        choice.choices.index(str(choice.default)) + 1,
+        f"{choice.name} as a number: {listed}",
+        meaning=f"the code of {choice.name}",
+        ge=1,
+        le=len(choice.choices),
+        doc=f"`{choice.name}` as a number ({listed}); setting either sets both",
+    )
+
+
 def spec_table(specs: tuple[ParamSpec, ...]) -> dict[str, ParamSpec]:
     """{name: spec}, refusing a name declared twice."""
     table: dict[str, ParamSpec] = {}

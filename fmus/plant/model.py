@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fmus.common.model import INTERNAL, Dep, Model, Var, param
+from fmus.common.model import INTERNAL, Dep, Model, Var, params
 from fmus.common.paper import paper_positions
 from fmus.plant.core import PlantCore
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
@@ -19,7 +19,7 @@ _AGENT = ("n",)
 
 VARIABLES: tuple[Var, ...] = (
     *INTERNAL,
-    *(param(s) for s in PLANT_PARAMETERS),
+    *params(PLANT_PARAMETERS),
     Var(
         "theta", "input", "position theta_i [m] (agent {i})", "m", shape=_AGENT,
         start=lambda sizes: paper_positions(sizes["n"]),

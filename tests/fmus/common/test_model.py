@@ -87,3 +87,18 @@ def test_the_state_round_trip_is_bit_exact_through_bytes():
     m.set_state(state)
     m.step(0.01, 0.01)
     assert np.array_equal(m.get_real(out), want)
+
+
+def test_a_choice_and_its_code_always_read_the_same_and_the_last_set_wins():
+    m = AgentsModel(SIZES)
+    law, code = m.layout.vrs(["law"]), m.layout.vrs(["law_code"])
+    assert m.get_string(law) == ["theorem1"] and m.get_integer(code).tolist() == [1]
+    m.set_string(law, ["fixed"])
+    assert m.get_integer(code).tolist() == [5]
+    m.set_integer(code, [6])
+    assert m.get_string(law) == ["off"]
+    m.set_integer(code, [9])
+    with pytest.raises(
+        ConfigError, match=r"law_code: = 9 is invalid: the code of law must be in 1..6"
+    ):
+        m.initialize()
