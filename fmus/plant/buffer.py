@@ -1,25 +1,28 @@
-"""A ring buffer of past fields w(t_k, ·) with linear interpolation in time.
+"""A ring buffer of past states (rows, e.g. the field's sine coefficients) with linear
+interpolation in time.
 
-Memory: capacity × n_unknowns × 8 bytes, with capacity ≈ τ_max / dt + 3 for internal step dt,
-i.e. about n_cells · τ_max / dt doubles. It is the only copy of the past: the current field is
+Memory: capacity × row length × 8 bytes, with capacity ≈ τ_max / dt + 3 for internal step dt,
+i.e. about n_cells · τ_max / dt doubles. It is the only copy of the past: the current state is
 its newest row.
 """
 
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 
 import numpy as np
 
 
 class HistoryBuffer:
-    """Fields at increasing times; keeps what a delay of up to tau_max needs, and grows if asked."""
+    """Rows at increasing times; keeps what a delay of up to tau_max needs, and grows if asked."""
 
     def __init__(self, n_unknowns: int, tau_max: float, dt: float) -> None:
         self._tau_max = float(tau_max)
         cap = max(4, math.ceil(self._tau_max / dt) + 3) if self._tau_max > 0 else 4
         self._fields = np.zeros((cap, n_unknowns))
-        self._times = np.full(cap, np.nan)
+        # The times as a Python list ring (bisect on it needs no array temporaries).
+        self._times: list[float] = [math.nan] * cap
         self._start = 0
         self._count = 0
 
@@ -30,8 +33,8 @@ class HistoryBuffer:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the stored fields and times."""
-        return self._fields.nbytes + self._times.nbytes
+        """Bytes held by the stored rows and times."""
+        return self._fields.nbytes + 8 * len(self._times)
 
     def __len__(self) -> int:
         return self._count
@@ -39,25 +42,30 @@ class HistoryBuffer:
     def _phys(self, i: int) -> int:
         return (self._start + i) % self.capacity
 
+    def _order(self) -> np.ndarray:
+        return (self._start + np.arange(self._count)) % self.capacity
+
     def ordered_times(self) -> np.ndarray:
         """The stored times, oldest first (a copy)."""
-        idx = (self._start + np.arange(self._count)) % self.capacity
-        return self._times[idx]
+        return np.array(self._times, dtype=float)[self._order()]
 
     def ordered_fields(self) -> np.ndarray:
-        """The stored fields, oldest first (a copy)."""
-        idx = (self._start + np.arange(self._count)) % self.capacity
-        return self._fields[idx]
+        """The stored rows, oldest first (a copy)."""
+        return self._fields[self._order()]
 
     @property
     def latest(self) -> np.ndarray:
-        """The newest field (a view; do not modify)."""
+        """The newest row (a view; do not modify)."""
         return self._fields[self._phys(self._count - 1)]
 
     @property
     def latest_time(self) -> float:
         """The newest time [s]."""
-        return float(self._times[self._phys(self._count - 1)])
+        return self._times[self._phys(self._count - 1)]
+
+    def time_at(self, i: int) -> float:
+        """The i-th stored time, oldest first (negative i counts from the newest)."""
+        return self._times[self._phys(i % self._count)]
 
     def push(self, t: float, w: np.ndarray) -> None:
         """Append w at time t (> every stored time), dropping rows no delay can reach."""
@@ -70,40 +78,53 @@ class HistoryBuffer:
             self._grow()
         k = self._phys(self._count)
         self._fields[k] = w
-        self._times[k] = t
+        self._times[k] = float(t)
         self._count += 1
 
     def _grow(self) -> None:
         fields = self.ordered_fields()
-        times = self.ordered_times()
+        times = self.ordered_times().tolist()
         cap = self.capacity + max(4, self.capacity // 2)
         self._fields = np.zeros((cap, fields.shape[1]))
-        self._times = np.full(cap, np.nan)
         self._fields[: self._count] = fields
-        self._times[: self._count] = times
+        self._times = times + [math.nan] * (cap - len(times))
         self._start = 0
 
+    def _locate(self, t: float) -> int:
+        """The largest logical index i with time_i ≤ t (−1 if none): a bisection of the ring's
+        one or two sorted runs."""
+        cap, start, times = self.capacity, self._start, self._times
+        end = start + self._count
+        if end <= cap:
+            return bisect_right(times, t, start, end) - 1 - start
+        if t >= times[0]:
+            return cap - start + bisect_right(times, t, 0, end - cap) - 1
+        return bisect_right(times, t, start, cap) - 1 - start
+
     def at(self, t: float) -> np.ndarray:
-        """w(t) by linear interpolation between the stored rows (clamped to the stored range)."""
-        times = self.ordered_times()
-        if self._count == 1 or t <= times[0]:
-            return self._fields[self._phys(0)].copy()
-        if t >= times[-1]:
-            return self.latest.copy()
-        i = int(np.searchsorted(times, t, side="right")) - 1
-        s = (t - times[i]) / (times[i + 1] - times[i])
-        a = self._fields[self._phys(i)]
-        b = self._fields[self._phys(i + 1)]
-        return (1.0 - s) * a + s * b
+        """The row at time t by linear interpolation (clamped to the stored range); a new
+        array, or a view of a stored row when t hits it (or is clamped to it)."""
+        i = self._locate(t)
+        if i < 0:
+            return self._fields[self._start]
+        if i >= self._count - 1:
+            return self.latest
+        k0, k1 = self._phys(i), self._phys(i + 1)
+        t0 = self._times[k0]
+        if t == t0:
+            return self._fields[k0]
+        s = (t - t0) / (self._times[k1] - t0)
+        a = self._fields[k0]
+        return a + s * (self._fields[k1] - a)
 
     def restore(self, times: np.ndarray, fields: np.ndarray) -> None:
         """Replace the contents by `fields` at `times` (oldest first), keeping the capacity."""
         n = times.size
         if n > self.capacity:
             self._fields = np.zeros((n + 4, fields.shape[1]))
-            self._times = np.full(n + 4, np.nan)
+            self._times = [math.nan] * (n + 4)
         self._fields[:n] = fields
-        self._times[:n] = times
-        self._times[n:] = np.nan
+        self._times[:n] = [float(x) for x in times]
+        self._times[n:] = [math.nan] * (self.capacity - n)
         self._start = 0
         self._count = n

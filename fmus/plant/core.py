@@ -1,14 +1,21 @@
-"""The plant stepper: TR-BDF2 in time on the P1 semi-discretisation, with a delay buffer.
+"""The plant stepper: TR-BDF2 in time on the P1 semi-discretisation, in its sine basis.
 
-Semi-discrete system on the interior nodes (M mass, S stiffness):
+Semi-discrete system on the interior nodes (M mass, S stiffness, g the box loads):
 
     M w' = A w + a3 M w(t − τ(t)) + Σ_i g(θ_i(t)) u_i,   A = −a1 S + a2 M.
 
-Each internal step dt uses TR-BDF2 with γ = 2 − √2, which is L-stable (no ringing of the stiff
-diffusion modes at any dt) and second order. Both stages solve with the same matrix
-M − (1 − 1/√2)·dt·A, factorised once per distinct dt. The delayed term is read from the history
-buffer (linear in time, second order); when τ(t) is shorter than the step it is predicted and
-then corrected once with the freshly computed end-of-step field.
+On the uniform grid with Dirichlet ends M and S share the sine eigenvectors (`space`), so
+with w = V c the system is diagonal, mode by mode:
+
+    μ_k c_k' = α_k c_k + a3 μ_k c_k(t − τ(t)) + ĝ_k,   α_k = −a1 σ_k + a2 μ_k,  ĝ = (2/N) V g.
+
+The state and the delay history are the coefficients c. Each internal step dt is TR-BDF2 with
+γ = 2 − √2 (L-stable, second order); its two stages, whose matrix is M − (1 − 1/√2)·dt·A,
+are divisions by μ_k − (1 − 1/√2)·dt·α_k. Only the box drive needs a transform (one batched
+real FFT for all the stages of a communication step), and the outputs an inverse one (once
+per state). The delayed term is read from the history (linear in time, second order); when
+τ(t) is shorter than the step it is predicted and then corrected once with the freshly
+computed end-of-step coefficients. numpy only: scipy is never imported on this path.
 """
 
 from __future__ import annotations
@@ -17,28 +24,42 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
-from scipy.special import lambertw
 
 from fmus.common.errors import InputError, finite_inputs
 from fmus.plant.buffer import HistoryBuffer
 from fmus.plant.config import PlantConfig
-from fmus.plant.space import box_load, l2_norm, mass_and_stiffness, mass_matvec, point_values
+from fmus.plant.space import (
+    box_drive,
+    box_readings,
+    dst1_of_odd,
+    mass_matvec,
+    nodal_interpolation,
+    odd_extension,
+    sine_eigenvalues,
+)
 
 _GAMMA = 2.0 - math.sqrt(2.0)
 _D = 1.0 - 1.0 / math.sqrt(2.0)  # = γ/2 = (1−γ)/(2−γ): both stages share one matrix
 _BDF_A = 1.0 / (_GAMMA * (2.0 - _GAMMA))
 _BDF_B = (1.0 - _GAMMA) ** 2 / (_GAMMA * (2.0 - _GAMMA))
 _MAX_FACTORS = 4
+#: Above this many cells the rows of a transform go one by one: numpy's batched real FFT is
+#: slower than separate ones once a row no longer fits the caches (measured: 2 rows of 2·8000).
+_BATCH_CELLS = 6000
 
 
 def mode_growth_rate(a1: float, a2: float, a3: float, l: float, k: int, tau: float) -> complex:
-    """Rightmost root λ of λ = c + a3·e^{−λτ}, c = −a1(kπ/l)² + a2: λ = c + W0(a3 τ e^{−cτ})/τ."""
+    """Rightmost root λ of λ = c + a3·e^{−λτ}, c = −a1(kπ/l)² + a2: λ = c + W0(a3 τ e^{−cτ})/τ.
+
+    For tests and analysis; scipy is imported here, not by the plant's run-time path.
+    """
     c = -a1 * (k * math.pi / l) ** 2 + a2
     if a3 == 0.0:
         return complex(c)
     if tau == 0.0:
         return complex(c + a3)
+    from scipy.special import lambertw
+
     return complex(c + lambertw(a3 * tau * math.exp(-c * tau), 0) / tau)
 
 
@@ -53,24 +74,50 @@ class PlantOutputs:
     w_profile: np.ndarray
 
 
+@dataclass(frozen=True)
+class _Stages:
+    """Per-mode factors of one TR-BDF2 step dt. With den = μ − D·dt·α the two stages are
+
+        c_γ = p·c0 + q·(F0 + Fγ),   c1 = r·(BA·c_γ − BB·c0) + q·F1
+        p = (μ + D·dt·α)/den,  q = D·dt/den,  r = μ/den,
+
+    eliminated into c1 = P·c0 + Q·(F0 + Fγ) + q·F1 with P = r·(BA·p − BB), Q = BA·r·q.
+    F = K + a3·μ·c_d splits into the known transforms K and the delayed coefficients c_d,
+    so Qa = a3·μ·Q and qa = a3·μ·q.
+    """
+
+    P: np.ndarray
+    Q: np.ndarray
+    q: np.ndarray
+    Qa: np.ndarray
+    qa: np.ndarray
+    offsets: np.ndarray  # stage offsets from t: s0, s0 + γ·dt, s1, …, h
+    use_offsets: np.ndarray  # (3m,) the stage offsets of the drive rows' terms …
+    use_rows: np.ndarray  # … and the row each goes to: s0, sγ → 2j; s1 → 2j + 1
+
+
 class PlantCore:
     """State and stepper of the delayed reaction–diffusion plant on [0, l]."""
 
     def __init__(self, cfg: PlantConfig, t0: float = 0.0) -> None:
         self.cfg = cfg
         self.t0 = float(t0)
-        n = cfg.n_unknowns
         self.dx = cfg.dx
         self.nodes = np.arange(1, cfg.n_cells) * self.dx
         self.profile_x = np.arange(1, cfg.n_profile + 1) * cfg.l / (cfg.n_profile + 1)
-        m, s = mass_and_stiffness(n, self.dx)
-        self._m = m
-        self._a = (-cfg.a1) * s + cfg.a2 * m
-        self._factors: dict[float, spla.SuperLU] = {}
-        self._buffer = HistoryBuffer(n, cfg.delay.tau_max, cfg.dt_max)
-        self._buffer.push(self.t0, self._history(self.t0))
+        self._mu, sigma = sine_eigenvalues(cfg.n_cells, self.dx)
+        self._alpha = -cfg.a1 * sigma + cfg.a2 * self._mu
+        self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
+        self._norm_weights = 0.5 * cfg.n_cells * self._mu  # wᵀMw = Σ (N/2) μ_k c_k²
+        self._stages: dict[float, _Stages] = {}
+        self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
+        self._buffer.push(self.t0, self._transform(odd_extension(self._history(self.t0))))
+        self._full: np.ndarray | None = None
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
+        # Every point value an output needs, in one interpolation: θ − ε, θ + ε, the profile.
+        self._probe = np.empty(2 * cfg.n_agents + cfg.n_profile)
+        self._probe[2 * cfg.n_agents :] = self.profile_x
 
     # -- state ------------------------------------------------------------------------------
     @property
@@ -79,9 +126,29 @@ class PlantCore:
         return self._buffer.latest_time
 
     @property
-    def field(self) -> np.ndarray:
-        """Current interior nodal values w(t, x_j) (a view)."""
+    def coefficients(self) -> np.ndarray:
+        """Current sine coefficients c_k, w_j = Σ_k c_k sin(πjk/N) (a view)."""
         return self._buffer.latest
+
+    @property
+    def field(self) -> np.ndarray:
+        """Current interior nodal values w(t, x_j) (a view; do not modify)."""
+        return self._nodal()[1:-1]
+
+    def _nodal(self) -> np.ndarray:
+        """w at the nodes 0..N (zeros at both ends): one inverse transform per state."""
+        if self._full is None:
+            n_cells = self.cfg.n_cells
+            full = np.zeros(n_cells + 1)
+            full[1:n_cells] = dst1_of_odd(odd_extension(self._buffer.latest))
+            self._full = full
+        return self._full
+
+    def _transform(self, z: np.ndarray) -> np.ndarray:
+        """Sine coefficients (2/N)·DST-I of the rows whose odd extensions are z."""
+        if z.ndim == 2 and self.cfg.n_cells > _BATCH_CELLS:
+            return np.array([self._transform(row) for row in z])
+        return dst1_of_odd(z, self._analysis)
 
     @property
     def history_nbytes(self) -> int:
@@ -92,19 +159,23 @@ class PlantCore:
         """A deep copy of the whole state, restorable bit-exactly by `restore`."""
         return {
             "times": self._buffer.ordered_times(),
-            "fields": self._buffer.ordered_fields(),
+            "coefficients": self._buffer.ordered_fields(),
             "theta_box": self.theta_box.copy(),
             "outside_reported": np.array(sorted(self._outside_reported), dtype=np.int64),
         }
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         """Return to a state taken by `snapshot` (of a core with the same configuration)."""
-        fields = np.asarray(snap["fields"], dtype=float)
-        if fields.ndim != 2 or fields.shape[1] != self.cfg.n_unknowns:
+        if "coefficients" not in snap:
+            raise InputError("state", "holds no sine coefficients of the field history")
+        rows = np.asarray(snap["coefficients"], dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self.cfg.n_unknowns:
             raise InputError(
-                "state", f"holds fields of shape {fields.shape}, not (·, {self.cfg.n_unknowns})"
+                "state",
+                f"holds coefficients of shape {rows.shape}, not (·, {self.cfg.n_unknowns})",
             )
-        self._buffer.restore(np.asarray(snap["times"], dtype=float), fields)
+        self._buffer.restore(np.asarray(snap["times"], dtype=float), rows)
+        self._full = None
         self.theta_box = np.asarray(snap["theta_box"], dtype=float).copy()
         self._outside_reported = {int(i) for i in snap["outside_reported"]}
 
@@ -126,10 +197,17 @@ class PlantCore:
     ) -> list[str]:
         """Advance from t to t + h with boxes at θ + θ'·(s − t) and u + u̇·(s − t) (u̇ = 0:
         held); returns the warnings to log once."""
-        theta = self._check("theta", theta)
-        theta_dot = self._check("theta_dot", theta_dot)
-        u = self._check("u", u)
-        u_rate = np.zeros_like(u) if u_rate is None else self._check("du/dt", u_rate)
+        n = self.cfg.n_agents
+        raw = (theta, theta_dot, u, np.zeros(n) if u_rate is None else u_rate)
+        try:
+            ins = np.array(raw, dtype=float)
+        except (TypeError, ValueError):
+            ins = None
+        if ins is None or ins.shape != (4, n) or not np.isfinite(ins).all():
+            # One check of all four on the way in; this slow path only names the culprit.
+            for key, v in zip(("theta", "theta_dot", "u", "du/dt"), raw, strict=True):
+                self._check(key, v)
+        theta, theta_dot, u, u_rate = ins
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         if not math.isfinite(t) or abs(t - self.t) > 1e-9 * max(1.0, abs(t)):
@@ -139,113 +217,175 @@ class PlantCore:
             )
         warnings = self._outside_warnings(theta)
         m = max(1, math.ceil(h / self.cfg.dt_max - 1e-9))
-        dt = h / m
-        lu = self._factor(dt)
+        st = self._factors(h / m, m)
+        times = (t + st.offsets).tolist()
+        times[-1] = t + h
+        td, known = self._forcing(times, st, theta, theta_dot, u, u_rate)
         for j in range(m):
-            s0 = t + j * dt
-            s1 = t + h if j == m - 1 else t + (j + 1) * dt
-            self._buffer.push(s1, self._tr_bdf2(lu, s0, s1, t, theta, theta_dot, u, u_rate))
+            kj = None if known is None else known[2 * j : 2 * j + 2]
+            c1 = self._tr_bdf2(st, times[2 * j : 2 * j + 3], td[2 * j : 2 * j + 3], kj)
+            self._buffer.push(times[2 * j + 2], c1)
+        self._full = None
         end = theta + theta_dot * h
         warnings += self._outside_warnings(end)
         self.theta_box = end
         return warnings
 
-    def _tr_bdf2(
+    def _forcing(
         self,
-        lu: spla.SuperLU,
-        s0: float,
-        s1: float,
-        t: float,
+        times: list[float],
+        st: _Stages,
         theta: np.ndarray,
         theta_dot: np.ndarray,
         u: np.ndarray,
         u_rate: np.ndarray,
-    ) -> np.ndarray:
-        dt = s1 - s0
-        sg = s0 + _GAMMA * dt
-        w0 = self._buffer.latest
-        mw0 = mass_matvec(w0, self.dx)
-        aw0 = self._a @ w0
-        drive = [self._drive(s, t, theta, theta_dot, u + u_rate * (s - t)) for s in (s0, sg, s1)]
-        needs_future = any(s - self.cfg.delay(s) > s0 for s in (sg, s1))
-        w_end = self._extrapolate(s1) if needs_future else None
-        for _ in range(2 if needs_future else 1):
-            f0, fg, f1 = (
-                self._forcing(s, s0, s1, w_end) + d
-                for s, d in zip((s0, sg, s1), drive, strict=True)
+    ) -> tuple[list[float | None], np.ndarray | None]:
+        """The part of every stage's forcing that does not depend on the step's own result.
+
+        Returns (td, known). td[r] = s_r − τ(s_r) where the delayed term comes from the stored
+        coefficients (None where there is none to read: a3 = 0, or s_r − τ(s_r) ≤ t0, when the
+        history φ is used instead). known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1)
+        for internal step j, where K is the transformed box drive plus a3·M·φ(s − τ(s)) — the
+        two stage-0 rows are summed before the transform, which is linear, so a step costs
+        two transforms (known is None when every row is zero). The box drive of all stages
+        is built at once and summed into those rows in the scatter itself.
+        """
+        a3, t0, delay = self.cfg.a3, self.t0, self.cfg.delay
+        td: list[float | None] = [None] * len(times)
+        past = []
+        if a3 != 0.0:
+            for r, s in enumerate(times):
+                x = s - delay(s)
+                if x > t0:
+                    td[r] = x
+                else:
+                    past.append((r, x))
+        acting = bool(u.any()) or bool(u_rate.any())
+        if not (acting or past):
+            return td, None
+        n_cells, rows = self.cfg.n_cells, len(times) - 1
+        if acting:
+            z = box_drive(
+                theta + np.multiply.outer(st.use_offsets, theta_dot),
+                u + np.multiply.outer(st.use_offsets, u_rate),
+                st.use_rows,
+                rows,
+                self.cfg.eps,
+                self.dx,
+                n_cells,
             )
-            wg = lu.solve(mw0 + (_D * dt) * (aw0 + f0 + fg))
-            rhs = mass_matvec(_BDF_A * wg - _BDF_B * w0, self.dx) + (_D * dt) * f1
-            w_end = lu.solve(rhs)
-        return w_end
-
-    def _drive(
-        self, s: float, t: float, theta: np.ndarray, theta_dot: np.ndarray, u: np.ndarray
-    ) -> np.ndarray:
-        """Σ_i g(θ_i + θ_i'(s − t)) u_i."""
-        out = np.zeros(self.cfg.n_unknowns)
-        for th, thd, ui in zip(theta, theta_dot, u, strict=True):
-            if ui != 0.0:
-                lo, g = box_load(th + thd * (s - t), self.cfg.eps, self.dx, self.cfg.n_cells)
-                out[lo : lo + g.size] += g * ui
-        return out
-
-    def _forcing(self, s: float, s0: float, s1: float, w_end: np.ndarray | None) -> np.ndarray:
-        """a3 M w(s − τ(s)); inside the current step it interpolates towards w_end."""
-        if self.cfg.a3 == 0.0:
-            return np.zeros(self.cfg.n_unknowns)
-        td = s - self.cfg.delay(s)
-        if td <= self.t0:
-            w = self._history(td)
-        elif td <= s0 or w_end is None:
-            w = self._buffer.at(td)
         else:
-            r = (td - s0) / (s1 - s0)
-            w = (1.0 - r) * self._buffer.latest + r * w_end
-        return self.cfg.a3 * mass_matvec(w, self.dx)
+            z = np.zeros((rows, 2 * n_cells))
+        for r, x in past:
+            load = odd_extension(a3 * mass_matvec(self._history(x), self.dx))
+            # Stage 2j + 1 belongs to row 2j; stage 2j to row 2j (as s0) and 2j − 1 (as s1).
+            for target in (r - 1,) if r % 2 else (r, r - 1):
+                if 0 <= target < rows:
+                    z[target] += load
+        return td, self._transform(z)
+
+    def _tr_bdf2(
+        self,
+        st: _Stages,
+        times: list[float],
+        td: list[float | None],
+        known: np.ndarray | None,
+    ) -> np.ndarray:
+        """One TR-BDF2 step over times = (s0, s0 + γ·dt, s1), from the newest stored row."""
+        c0 = self._buffer.latest
+        s0, s1 = times[0], times[2]
+        c1 = st.P * c0
+        if known is not None:
+            c1 += st.Q * known[0]
+            c1 += st.q * known[1]
+        if td[0] is None and td[1] is None and td[2] is None:
+            return c1
+        needs_future = any(x is not None and x > s0 for x in td[1:])
+        c_end = self._extrapolate(s1) if needs_future else None
+        for _ in range(2 if needs_future else 1):
+            d0, dg, d1 = (None if x is None else self._delayed(x, s0, s1, c_end) for x in td)
+            c_end = c1.copy() if needs_future else c1
+            if d0 is not None or dg is not None:
+                c_end += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
+            if d1 is not None:
+                c_end += st.qa * d1
+        return c_end
+
+    def _delayed(self, td: float, s0: float, s1: float, c_end: np.ndarray | None) -> np.ndarray:
+        """c(td) from the stored coefficients; inside the current step it interpolates towards
+        c_end (the predicted, then the corrected end of the step)."""
+        if td <= s0 or c_end is None:
+            return self._buffer.at(td)
+        r = (td - s0) / (s1 - s0)
+        return (1.0 - r) * self._buffer.latest + r * c_end
 
     def _extrapolate(self, s1: float) -> np.ndarray:
-        """Linear extrapolation of the field to s1 from the last two rows (the predictor)."""
-        times = self._buffer.ordered_times()
-        if times.size < 2:
-            return self._buffer.latest.copy()
-        w1 = self._buffer.latest
-        w0 = self._buffer.at(times[-2])
-        r = (s1 - times[-1]) / (times[-1] - times[-2])
-        return w1 + r * (w1 - w0)
+        """Linear extrapolation of the coefficients to s1 from the last two rows (the
+        predictor)."""
+        buf = self._buffer
+        if len(buf) < 2:
+            return buf.latest.copy()
+        c1 = buf.latest
+        t1, t0 = buf.time_at(-1), buf.time_at(-2)
+        c0 = buf.at(t0)
+        r = (s1 - t1) / (t1 - t0)
+        return c1 + r * (c1 - c0)
 
     def _history(self, t: float) -> np.ndarray:
         return np.asarray(self.cfg.history(t - self.t0, self.nodes, self.cfg.l), dtype=float)
 
-    def _factor(self, dt: float) -> spla.SuperLU:
-        lu = self._factors.get(dt)
-        if lu is None:
-            if len(self._factors) >= _MAX_FACTORS:
-                self._factors.pop(next(iter(self._factors)))
-            lu = spla.splu((self._m - (_D * dt) * self._a).tocsc())
-            self._factors[dt] = lu
-        return lu
+    def _factors(self, dt: float, m: int) -> _Stages:
+        st = self._stages.get(dt)
+        if st is None or st.offsets.size != 2 * m + 1:
+            if len(self._stages) >= _MAX_FACTORS:
+                self._stages.pop(next(iter(self._stages)))
+            mu, alpha = self._mu, self._alpha
+            den = mu - (_D * dt) * alpha
+            p = (mu + (_D * dt) * alpha) / den
+            q = (_D * dt) / den
+            r = mu / den
+            big_q = _BDF_A * r * q
+            a3mu = self.cfg.a3 * mu
+            # The 2m + 1 stage offsets s0, s0 + γdt, s1, s1 + γdt, …, m·dt from t.
+            offsets = np.empty(2 * m + 1)
+            offsets[0::2] = np.arange(m + 1) * dt
+            offsets[1::2] = (np.arange(m) + _GAMMA) * dt
+            j = np.arange(m)
+            uses = np.stack((2 * j, 2 * j + 1, 2 * j + 2), axis=1).ravel()
+            st = _Stages(
+                P=r * (_BDF_A * p - _BDF_B),
+                Q=big_q,
+                q=q,
+                Qa=a3mu * big_q,
+                qa=a3mu * q,
+                offsets=offsets,
+                use_offsets=offsets[uses],
+                use_rows=np.stack((2 * j, 2 * j, 2 * j + 1), axis=1).ravel(),
+            )
+            self._stages[dt] = st
+        return st
 
     # -- outputs -------------------------------------------------------------------------------
     def outputs(self) -> PlantOutputs:
         """y, w(θ ∓ ε), ‖w‖ and the profile, at the current boxes θ_box."""
-        w = self.field
-        eps = self.cfg.eps
-        w_minus = point_values(w, self.dx, self.theta_box - eps)
-        w_plus = point_values(w, self.dx, self.theta_box + eps)
+        full = self._nodal()
+        eps, n = self.cfg.eps, self.cfg.n_agents
+        probe = self._probe
+        probe[:n] = self.theta_box - eps
+        probe[n : 2 * n] = self.theta_box + eps
+        vals = nodal_interpolation(full, self.dx, probe)
+        w_minus, w_plus = vals[:n], vals[n : 2 * n]
         if self.cfg.sensor == "two_point":
             y = eps * (w_minus + w_plus)
         else:
-            y = np.empty(self.cfg.n_agents)
-            for i, th in enumerate(self.theta_box):
-                lo, g = box_load(th, eps, self.dx, self.cfg.n_cells)
-                y[i] = float(g @ w[lo : lo + g.size])
+            y = box_readings(full, self.theta_box, eps, self.dx)
+        c = self._buffer.latest
         return PlantOutputs(
             y=y,
             w_minus=w_minus,
             w_plus=w_plus,
-            w_norm=l2_norm(w, self.dx),
-            w_profile=point_values(w, self.dx, self.profile_x),
+            w_norm=math.sqrt(max(0.0, float(np.einsum("k,k,k->", self._norm_weights, c, c)))),
+            w_profile=vals[2 * n :],
         )
 
     # -- checks --------------------------------------------------------------------------------
@@ -254,6 +394,8 @@ class PlantCore:
 
     def _outside_warnings(self, theta: np.ndarray) -> list[str]:
         out = []
+        if np.all((theta >= 0.0) & (theta <= self.cfg.l)):
+            return out
         for i, th in enumerate(theta):
             if (th < 0.0 or th > self.cfg.l) and i not in self._outside_reported:
                 self._outside_reported.add(i)

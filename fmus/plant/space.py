@@ -1,8 +1,17 @@
-"""P1 finite elements on a uniform grid with Dirichlet ends, and the exact box integrals.
+"""P1 finite elements on a uniform grid with Dirichlet ends, their sine basis, and the box.
 
-Unknowns are the interior nodal values w_j = w(x_j), x_j = j·dx, j = 1..N−1. The box
-b(x;θ) = 1 on [θ−ε, θ+ε] is integrated exactly against each hat function, so the load
-g_j(θ) = ∫ b φ_j dx and the reading y = g(θ)·w are C¹ in θ, and dy/dθ = w_h(θ+ε) − w_h(θ−ε).
+Unknowns are the interior nodal values w_j = w(x_j), x_j = j·dx, j = 1..n (n = N − 1 for N
+cells). The box b(x;θ) = 1 on [θ−ε, θ+ε] is integrated exactly against each hat function, so
+the load g_j(θ) = ∫ b φ_j dx and the reading y = g(θ)·w are C¹ in θ, and
+dy/dθ = w_h(θ+ε) − w_h(θ−ε).
+
+The sine vectors v_k(j) = sin(πjk/N), k = 1..n, are eigenvectors of both P1 matrices,
+
+    M v_k = μ_k v_k,  μ_k = dx/3·(2 + cos(πk/N)),      M = dx/6·tridiag(1, 4, 1)
+    S v_k = σ_k v_k,  σ_k = 2/dx·(1 − cos(πk/N)),     S = 1/dx·tridiag(−1, 2, −1)
+
+and V = [v_1 … v_n] is symmetric with V² = (N/2)·I. So w = V c ("synthesis", a DST-I) and
+c = (2/N)·V w ("analysis"), each O(N log N) with numpy's real FFT of the odd extension.
 """
 
 from __future__ import annotations
@@ -10,15 +19,51 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.sparse as sp
 
 
 def hat_antiderivative(s: np.ndarray) -> np.ndarray:
-    """C(s) = ∫_{−∞}^{s} max(0, 1 − |r|) dr, a C¹ ramp from 0 (s ≤ −1) to 1 (s ≥ 1)."""
+    """C(s) = ∫_{−∞}^{s} max(0, 1 − |r|) dr, a C¹ ramp from 0 (s ≤ −1) to 1 (s ≥ 1).
+
+    On [−1, 1] both quadratic pieces are 1/2 + s − s|s|/2.
+    """
     s = np.clip(s, -1.0, 1.0)
-    return np.where(s <= 0.0, 0.5 * (1.0 + s) ** 2, 1.0 - 0.5 * (1.0 - s) ** 2)
+    return 0.5 + s - 0.5 * s * np.abs(s)
 
 
+# -- the sine transform -------------------------------------------------------------------------
+def odd_extension(x: np.ndarray) -> np.ndarray:
+    """Rows z of length 2N with z_j = x_j, z_{2N−j} = −x_j (j = 1..N−1) and z_0 = z_N = 0."""
+    n = x.shape[-1]
+    z = np.zeros((*x.shape[:-1], 2 * (n + 1)))
+    z[..., 1 : n + 1] = x
+    z[..., n + 2 :] = -x[..., ::-1]
+    return z
+
+
+def dst1_of_odd(z: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """scale·DST-I of the rows whose odd extensions are z (`odd_extension`): k = 1..N−1.
+
+    FFT(z)_k = −2i Σ_j x_j sin(πjk/N), so y_k = −Im FFT(z)_k / 2.
+    """
+    big_n = z.shape[-1] // 2
+    return np.fft.rfft(z)[..., 1:big_n].imag * (-0.5 * scale)
+
+
+def dst1(x: np.ndarray) -> np.ndarray:
+    """DST-I along the last axis: y_k = Σ_{j=1}^{n} x_j sin(πjk/(n+1)), k = 1..n.
+
+    (scipy.fft.dst(x, type=1) is 2·y.) Its own inverse up to the factor 2/(n+1).
+    """
+    return dst1_of_odd(odd_extension(np.asarray(x, dtype=float)))
+
+
+def sine_eigenvalues(n_cells: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """(μ_k, σ_k), k = 1..N−1: the eigenvalues of M and S on the sine vectors."""
+    cos = np.cos(np.pi * np.arange(1, n_cells) / n_cells)
+    return dx / 3.0 * (2.0 + cos), 2.0 / dx * (1.0 - cos)
+
+
+# -- the box --------------------------------------------------------------------------------
 def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np.ndarray]:
     """Exact g_j = ∫_{θ−ε}^{θ+ε} φ_j dx as (first unknown index, values); zero outside [0, l]."""
     a, b = theta - eps, theta + eps
@@ -31,39 +76,129 @@ def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np
     return j_lo - 1, vals
 
 
+def box_drive(
+    theta: np.ndarray,
+    u: np.ndarray,
+    row: np.ndarray,
+    n_rows: int,
+    eps: float,
+    dx: float,
+    n_cells: int,
+) -> np.ndarray:
+    """Odd extensions (n_rows, 2N) of the drive rows D_r = Σ_{s: row[s] = r} Σ_i u[s, i]·g(θ[s, i]).
+
+    g(θ) is the exact P1 box load, g_j = ∫_{θ−ε}^{θ+ε} φ_j dx. Each box edge e (weight ω = +u at
+    θ + ε, −u at θ − ε; e clipped to [0, l], where it acts the same on the interior nodes)
+    contributes ω·dx·C((e − x_j)/dx) (`hat_antiderivative`): ω·dx at every node left of its
+    cell j_e = ⌊e/dx⌋, ω·dx·(1/2 + f − f²/2) at j_e and ω·dx·f²/2 at j_e + 1 (f = e/dx − j_e),
+    nothing to its right. The weights of a box sum to zero, so the "left of" parts are the
+    cumsum of −ω placed at j_e; on the mirrored half, z_{2N−k} = −g_k, they are the cumsum of
+    −ω placed at 2N − j_e + 1 (the left half's cumsum adds nothing there, being −Σω = 0). So
+    every row costs two scatters and one cumsum, O(N) plus O(1) per box, however wide and
+    however many the boxes. Rows that share a row index are summed.
+    """
+    two_n = 2 * n_cells
+    e = np.concatenate((theta + eps, theta - eps), axis=1)
+    e = np.clip(e / dx, 0.0, n_cells)  # in cells; j_e = N only for e = l, where f = 0
+    w = np.concatenate((u, -u), axis=1)
+    je = np.floor(e)
+    f = e - je
+    half_f2 = 0.5 * f * f
+    je = je.astype(np.int64)
+    base = (row * two_n)[:, None]
+    left = base + je
+    # Entries that fall beyond the row (mirrors of node 0, or of steps that act on no node)
+    # go to column N, which is zeroed below; the steps there carry no weight.
+    spare = base + n_cells
+    mirror = np.where(je > 0, base + (two_n - je), spare)
+    mirror_step = np.where(je > 1, mirror + 1, spare)
+    # Steps: −ω at j_e (left half) and at 2N − j_e + 1 (mirrored half).
+    steps = np.bincount(
+        np.concatenate((left.ravel(), mirror_step.ravel())),
+        weights=np.concatenate(((-w).ravel(), np.where(je > 1, -w, 0.0).ravel())),
+        minlength=n_rows * two_n,
+    )
+    near = w * (0.5 + f - half_f2)
+    far = w * half_f2
+    local = np.bincount(
+        np.concatenate(
+            (
+                left.ravel(),
+                np.minimum(left + 1, spare).ravel(),
+                mirror.ravel(),
+                (base + (two_n - 1 - je)).ravel(),
+            )
+        ),
+        weights=np.concatenate((near.ravel(), far.ravel(), (-near).ravel(), (-far).ravel())),
+        minlength=n_rows * two_n,
+    )
+    z = np.cumsum(steps.reshape(n_rows, two_n), axis=1)
+    z += local.reshape(n_rows, two_n)
+    z[:, 0] = 0.0  # the Dirichlet nodes are no unknowns
+    z[:, n_cells] = 0.0
+    z *= dx
+    return z
+
+
+def box_readings(full: np.ndarray, theta: np.ndarray, eps: float, dx: float) -> np.ndarray:
+    """y_i = ∫_{θi−ε}^{θi+ε} w_h dx = g(θ_i)·w, exactly, from the P1 field's antiderivative.
+
+    `full` holds w at the nodes 0..N (zeros at the ends). With I_j = ∫_0^{x_j} w_h (trapezoids,
+    exact for P1) and f = x/dx − j, ∫_0^x w_h = I_j + dx·(f·w_j + f²/2·(w_{j+1} − w_j)); the
+    parts of a box beyond [0, l] read nothing.
+    """
+    n_cells = full.size - 1
+    integral = np.empty(n_cells + 1)
+    integral[0] = 0.0
+    np.cumsum(0.5 * dx * (full[:-1] + full[1:]), out=integral[1:])
+    x = np.clip(np.concatenate((theta + eps, theta - eps)) / dx, 0.0, n_cells)
+    j = np.minimum(x.astype(np.int64), n_cells - 1)
+    f = x - j
+    wj = full[j]
+    val = integral[j] + dx * f * (wj + 0.5 * f * (full[j + 1] - wj))
+    n = theta.size
+    return val[:n] - val[n:]
+
+
 def point_values(w: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
     """w_h(xs) by linear interpolation of the interior values w, zero at and beyond the ends."""
-    n = w.size + 1
-    j = np.floor(np.asarray(xs, dtype=float) / dx)
-    s = np.asarray(xs, dtype=float) / dx - j
-    j = j.astype(np.int64)
-    full = np.zeros(n + 2)
-    full[1:n] = w
-    # full[k] holds w(x_{k}) for k = 0..n, padded with one zero beyond x_n = l.
-    inside = (j >= 0) & (j < n)
-    jc = np.clip(j, 0, n - 1)
-    val = (1.0 - s) * full[jc] + s * full[jc + 1]
-    return np.where(inside, val, 0.0)
+    full = np.zeros(w.size + 2)
+    full[1:-1] = w
+    return nodal_interpolation(full, dx, np.asarray(xs, dtype=float))
+
+
+def nodal_interpolation(full: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
+    """w_h(xs) from the nodal values at 0..N (`full`, zeros at both ends): zero beyond [0, l]."""
+    n_cells = full.size - 1
+    x = np.clip(xs / dx, 0.0, n_cells)
+    j = np.minimum(x.astype(np.int64), n_cells - 1)
+    wj = full[j]
+    return wj + (x - j) * (full[j + 1] - wj)
 
 
 def mass_matvec(w: np.ndarray, dx: float) -> np.ndarray:
-    """M w for the P1 mass matrix M = dx/6·tridiag(1, 4, 1)."""
+    """M w for the P1 mass matrix M = dx/6·tridiag(1, 4, 1) (along the last axis)."""
     out = 4.0 * w
-    out[1:] += w[:-1]
-    out[:-1] += w[1:]
+    out[..., 1:] += w[..., :-1]
+    out[..., :-1] += w[..., 1:]
     return out * (dx / 6.0)
 
 
 def stiffness_matvec(w: np.ndarray, dx: float) -> np.ndarray:
     """S w for the P1 stiffness matrix S = 1/dx·tridiag(−1, 2, −1) (S = −d²/dx² weakly)."""
     out = 2.0 * w
-    out[1:] -= w[:-1]
-    out[:-1] -= w[1:]
+    out[..., 1:] -= w[..., :-1]
+    out[..., :-1] -= w[..., 1:]
     return out / dx
 
 
-def mass_and_stiffness(n_unknowns: int, dx: float) -> tuple[sp.csc_matrix, sp.csc_matrix]:
-    """The sparse P1 mass matrix M and stiffness matrix S on the interior nodes."""
+def mass_and_stiffness(n_unknowns: int, dx: float):
+    """The sparse P1 mass matrix M and stiffness matrix S on the interior nodes (scipy CSC).
+
+    For analysis and benchmarks only: scipy is imported here, never on the plant's run path.
+    """
+    import scipy.sparse as sp
+
     one = np.ones(n_unknowns - 1)
     m = sp.diags([one, 4.0 * np.ones(n_unknowns), one], [-1, 0, 1]) * (dx / 6.0)
     s = sp.diags([-one, 2.0 * np.ones(n_unknowns), -one], [-1, 0, 1]) / dx
