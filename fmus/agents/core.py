@@ -1,22 +1,55 @@
-"""The agents' state and stepper: m θ'' = f by RK4 substeps, walls at [ε, l − ε].
+"""The agents' state and stepper: m θ'' = f solved exactly, walls and limits as events.
 
 Within a communication step the inputs (y, w±) are held, or ramped with the first derivatives
-a master gives (fmi2SetRealInputDerivatives); the field part F(s) of f follows them, and
-m θ'' = F(s) − k θ − d θ' is integrated by classical RK4 with ⌈h / dt_max⌉ substeps (error
-O(dt⁴)). A vehicle that would cross a wall stops on it with no velocity into it.
+a master gives (fmi2SetRealInputDerivatives), so the field part of f is an exact polynomial
+F(s) = F0 + F1·s + F2·s² (`laws.field_force_coefficients`) and every vehicle obeys the linear
+constant-coefficient system z' = A z in z = (θ, θ', F, F', F''):
+
+    θ'' = (F − k θ − d θ')/m,   F''' = 0.
+
+Its solution over an interval δ is z(δ) = exp(Aδ)·z(0): one 5 × 5 matrix per vehicle, computed
+once per δ (scaling and squaring of the Taylor series, batched over the vehicles) and cached.
+All vehicles advance at once; no substeps are needed for accuracy.
+
+The limits are events on that exact trajectory. Each interval of at most `dt_max` (or shorter
+where ‖A‖·δ > 1) is checked at its end: a vehicle beyond a wall [ε, l − ε], faster than v_max
+or with |F − kθ − dθ'| > f_max there is re-run from the interval's start on its Taylor series
+(exact to rounding for ‖A‖·δ ≤ 1), the first crossing located by safeguarded Newton to
+rounding, and continued exactly in the regime the event starts:
+
+- wall: the vehicle stops on it, θ' = 0, and stays while f pushes it outward (F − kθ ≤ 0 at
+  ε, ≥ 0 at l − ε); it leaves, inward, when f turns;
+- speed limit: θ' = ±v_max while f would speed it up further; it leaves when f turns;
+- force limit: f = ±f_max, m θ'' = ±f_max, while |F − kθ − dθ'| ≥ f_max.
+
+A crossing that is undone within one checked interval goes unseen (the check interval is
+`dt_max`, 0.01 s by default).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from fmus.agents.config import MOBILE_LAWS, AgentsConfig
-from fmus.agents.laws import feedback, field_force, total_force
+from fmus.agents.laws import (
+    config_arrays,
+    feedback,
+    field_force,
+    field_force_coefficients,
+    total_force,
+)
 from fmus.common.errors import InputError, finite_inputs
+
+# Regimes of one vehicle within a step.
+FREE, WALL_LO, WALL_HI, VLIM_POS, VLIM_NEG, FSAT_POS, FSAT_NEG = range(7)
+
+#: Taylor terms of the trajectory on an event interval (‖A‖·δ ≤ 1: the rest is < 1e-25).
+_TERMS = 26
+#: Events handled in one check interval before the rest of it is taken as it is.
+_MAX_EVENTS = 64
 
 
 @dataclass(frozen=True)
@@ -29,44 +62,373 @@ class AgentsOutputs:
     f: np.ndarray
 
 
+# -- the exact propagator --------------------------------------------------------------------------
+def system_matrices(m: np.ndarray, k: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """A (n, 5, 5) of z' = A z, z = (θ, θ', F, F', F''), one per vehicle."""
+    n = m.size
+    a = np.zeros((n, 5, 5))
+    a[:, 0, 1] = 1.0
+    a[:, 1, 0] = -k / m
+    a[:, 1, 1] = -d / m
+    a[:, 1, 2] = 1.0 / m
+    a[:, 2, 3] = 1.0
+    a[:, 3, 4] = 1.0
+    return a
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """exp(a) of a stack of square matrices: Taylor series of degree 18 after scaling by 2^-s
+    to ‖a‖∞ ≤ 1/4 (truncation < 1e-28 relative), then s squarings."""
+    norm = float(np.max(np.sum(np.abs(a), axis=-1))) if a.size else 0.0
+    s = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    x = a / 2.0**s
+    eye = np.broadcast_to(np.eye(a.shape[-1]), a.shape)
+    out = eye + x / 18.0
+    for j in range(17, 0, -1):
+        out = eye + (x @ out) / j
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+# (id(cfg), δ) → (cfg, exp(Aδ), the vehicles' rate bound): the config is kept alive with it.
+_PROPAGATORS: dict[tuple[int, float], tuple[AgentsConfig, np.ndarray]] = {}
+_RATES: dict[int, tuple[AgentsConfig, float]] = {}
+
+
+def _propagator(cfg: AgentsConfig, delta: float) -> np.ndarray:
+    """exp(A δ) (n, 5, 5) for the vehicles of cfg, computed once per δ; read-only."""
+    hit = _PROPAGATORS.get((id(cfg), delta))
+    if hit is not None and hit[0] is cfg:
+        return hit[1]
+    arrays = config_arrays(cfg)
+    e = expm(system_matrices(arrays.m, arrays.k, arrays.d) * delta)
+    e.flags.writeable = False
+    if len(_PROPAGATORS) >= 64:
+        _PROPAGATORS.clear()
+    _PROPAGATORS[(id(cfg), delta)] = (cfg, e)
+    return e
+
+
+def _rate_bound(cfg: AgentsConfig) -> float:
+    """max over vehicles of ‖B‖∞ for B = [[0, 1], [−k/m, −d/m]] [1/s]."""
+    hit = _RATES.get(id(cfg))
+    if hit is not None and hit[0] is cfg:
+        return hit[1]
+    a = config_arrays(cfg)
+    rate = float(np.max(np.maximum(1.0, (a.k + a.d) / a.m)))
+    if len(_RATES) >= 64:
+        _RATES.clear()
+    _RATES[id(cfg)] = (cfg, rate)
+    return rate
+
+
+# -- events on the exact trajectory of one vehicle --------------------------------------------------
+@dataclass(frozen=True)
+class _Vehicle:
+    """One vehicle's constants for the event path."""
+
+    a: np.ndarray  # (5, 5) A
+    m: float
+    k: float
+    d: float
+    lo: float
+    hi: float
+    v_max: float
+    f_max: float
+
+    def f_raw(self, z: np.ndarray) -> float:
+        """F − kθ − dθ' (the force before the f_max clip)."""
+        return float(z[2] - self.k * z[0] - self.d * z[1])
+
+
+def _series(veh: _Vehicle, z: np.ndarray, regime: int) -> np.ndarray:
+    """Taylor coefficients C (P+1, 5) with z(s) = Σ C_n s^n in the given regime (exact: the
+    free regime's series converges to rounding for ‖A‖·s ≤ 1; the others are polynomials)."""
+    c = np.zeros((_TERMS + 1, 5))
+    c[0] = z
+    if regime == FREE:
+        for n in range(1, _TERMS + 1):
+            c[n] = (veh.a @ c[n - 1]) / n
+        return c
+    # The field polynomial F, F', F'' (a chain: F''' = 0).
+    c[1, 2:4] = z[3], z[4]
+    c[2, 2] = 0.5 * z[4]
+    if regime in (VLIM_POS, VLIM_NEG):
+        c[1, 0] = z[1]
+    elif regime in (FSAT_POS, FSAT_NEG):
+        acc = (veh.f_max if regime == FSAT_POS else -veh.f_max) / veh.m
+        c[1, 0] = z[1]
+        c[1, 1] = acc
+        c[2, 0] = 0.5 * acc
+    return c
+
+
+def _horner(c: np.ndarray, s: float) -> np.ndarray:
+    out = c[-1].copy()
+    for row in c[-2::-1]:
+        out *= s
+        out += row
+    return out
+
+
+def _poly(coef: list[float], s: float) -> tuple[float, float]:
+    """p(s), p'(s) of Σ coef_n s^n."""
+    p, dp = 0.0, 0.0
+    for cn in reversed(coef):
+        dp = dp * s + p
+        p = p * s + cn
+    return p, dp
+
+
+def _first_root(coef: list[float], length: float) -> float:
+    """The root in [0, length] of a polynomial g with g(0) ≥ 0 > g(length): safeguarded
+    Newton on the bracket, to rounding; returns the bracket's side where g ≥ 0."""
+    a, b = 0.0, length
+    ga, _ = _poly(coef, a)
+    if ga <= 0.0:
+        return 0.0
+    gb, _ = _poly(coef, b)
+    x = a + (b - a) * ga / (ga - gb)
+    for _ in range(200):
+        gx, dgx = _poly(coef, x)
+        if gx >= 0.0:
+            a = x
+        else:
+            b = x
+        if b - a <= 4e-16 * length:
+            break
+        nxt = x - gx / dgx if dgx != 0.0 else 0.5 * (a + b)
+        if not a < nxt < b:
+            nxt = 0.5 * (a + b)
+        if nxt == x:
+            break
+        x = nxt
+    return a
+
+
+def _events(veh: _Vehicle, regime: int) -> list[tuple[np.ndarray, float, str]]:
+    """The event functions g = ℓ·z + c of a regime (violated when < 0), with their names."""
+    e0 = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    e1 = np.array([0.0, 1.0, 0.0, 0.0, 0.0])
+    ef = np.array([-veh.k, -veh.d, 1.0, 0.0, 0.0])  # F − kθ − dθ'
+    out: list[tuple[np.ndarray, float, str]] = []
+    if regime not in (WALL_LO, WALL_HI):
+        out += [(e0, -veh.lo, "wall_lo"), (-e0, veh.hi, "wall_hi")]
+    if regime in (FREE, FSAT_POS, FSAT_NEG) and math.isfinite(veh.v_max):
+        out += [(-e1, veh.v_max, "vmax_pos"), (e1, veh.v_max, "vmax_neg")]
+    if regime == FREE and math.isfinite(veh.f_max):
+        out += [(-ef, veh.f_max, "fmax_pos"), (ef, veh.f_max, "fmax_neg")]
+    exits = {
+        FSAT_POS: (ef, -veh.f_max),
+        FSAT_NEG: (-ef, -veh.f_max),
+        VLIM_POS: (ef, 0.0),
+        VLIM_NEG: (-ef, 0.0),
+        WALL_LO: (-ef, 0.0),
+        WALL_HI: (ef, 0.0),
+    }
+    if regime in exits:
+        out.append((*exits[regime], "exit"))
+    return out
+
+
+def _at_wall(veh: _Vehicle, z: np.ndarray, wall: int) -> int:
+    """Stop on the wall (θ on it, θ' = 0); stay there while f pushes outward."""
+    z[0] = veh.lo if wall == WALL_LO else veh.hi
+    z[1] = 0.0
+    f = veh.f_raw(z)
+    return wall if (f <= 0.0 if wall == WALL_LO else f >= 0.0) else FREE
+
+
+def _enter(veh: _Vehicle, z: np.ndarray, event: str, regime: int) -> tuple[int, bool]:
+    """The regime after `event` at state z (modified in place); and whether a wall was hit."""
+    if event == "wall_lo":
+        return _at_wall(veh, z, WALL_LO), True
+    if event == "wall_hi":
+        return _at_wall(veh, z, WALL_HI), True
+    if event == "vmax_pos":
+        z[1] = veh.v_max
+        return VLIM_POS, False
+    if event == "vmax_neg":
+        z[1] = -veh.v_max
+        return VLIM_NEG, False
+    if event == "fmax_pos":
+        return FSAT_POS, False
+    if event == "fmax_neg":
+        return FSAT_NEG, False
+    return FREE, False  # an exit
+
+
+def _interval(
+    veh: _Vehicle, z: np.ndarray, regime: int, delta: float
+) -> tuple[np.ndarray, int, bool]:
+    """Advance one vehicle δ seconds from z in `regime`, event by event, exactly."""
+    z = z.copy()
+    s, hit = 0.0, False
+    for _ in range(_MAX_EVENTS):
+        rest = delta - s
+        c = _series(veh, z, regime)
+        end = _horner(c, rest)
+        first, which = rest, None
+        for ell, const, name in _events(veh, regime):
+            coef = (c @ ell).tolist()
+            coef[0] += const
+            if _poly(coef, rest)[0] < 0.0:
+                root = _first_root(coef, rest)
+                if root < first or which is None:
+                    first, which = root, name
+        if which is None:
+            return end, regime, hit
+        z = _horner(c, first) if first > 0.0 else z
+        s += first
+        regime, wall = _enter(veh, z, which, regime)
+        hit |= wall
+    # A tangency that keeps firing: finish the interval in the regime reached, clipped as a
+    # check at its end would.
+    end = _horner(_series(veh, z, regime), delta - s)
+    end[1] = min(max(end[1], -veh.v_max), veh.v_max)
+    if end[0] < veh.lo or end[0] > veh.hi:
+        hit = True
+        regime = _at_wall(veh, end, WALL_LO if end[0] < veh.lo else WALL_HI)
+    return end, regime, hit
+
+
+# -- all vehicles ---------------------------------------------------------------------------------
+def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """The regime of each vehicle at the start of a step, from its state and F(0) (z is
+    modified where a state violates a limit: on or beyond a wall moving outward, or above
+    v_max, as a check at the end of an interval would leave it)."""
+    n = z.shape[0]
+    regime = np.zeros(n, dtype=np.int64)
+    lo, hi = cfg.eps, cfg.l - cfg.eps
+    theta, v = z[:, 0], z[:, 1]
+    limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
+    if not limited and theta.min() > lo and theta.max() < hi:
+        return regime  # the common case: all free
+    arrays = config_arrays(cfg)
+    k, d = arrays.k, arrays.d
+    out_lo = (theta < lo) | ((theta == lo) & (v < 0.0))
+    out_hi = (theta > hi) | ((theta == hi) & (v > 0.0))
+    if out_lo.any() or out_hi.any():
+        hit |= out_lo | out_hi
+        theta[out_lo], theta[out_hi] = lo, hi
+        v[out_lo | out_hi] = 0.0
+    if limited:
+        np.clip(v, -cfg.v_max, cfg.v_max, out=v)
+    f = z[:, 2] - k * theta - d * v
+    on_lo = (theta == lo) & (v == 0.0) & (f <= 0.0)
+    on_hi = (theta == hi) & (v == 0.0) & (f >= 0.0)
+    regime[on_lo], regime[on_hi] = WALL_LO, WALL_HI
+    if limited:
+        rest = regime == FREE
+        vpos = rest & (v >= cfg.v_max) & (f >= 0.0)
+        vneg = rest & (v <= -cfg.v_max) & (f <= 0.0)
+        regime[vpos], regime[vneg] = VLIM_POS, VLIM_NEG
+        rest = regime == FREE
+        regime[rest & (f >= cfg.f_max)] = FSAT_POS
+        regime[rest & (f <= -cfg.f_max)] = FSAT_NEG
+    return regime
+
+
+def _regime_ends(
+    cfg: AgentsConfig, z: np.ndarray, end: np.ndarray, regime: np.ndarray, delta: float
+) -> None:
+    """Overwrite θ, θ' of `end` (= exp(Aδ) z, right for FREE) for the vehicles in the other
+    regimes: held on a wall, at ±v_max, or accelerating at ±f_max/m."""
+    wall = (regime == WALL_LO) | (regime == WALL_HI)
+    vlim = (regime == VLIM_POS) | (regime == VLIM_NEG)
+    fsat = (regime == FSAT_POS) | (regime == FSAT_NEG)
+    end[wall, 0], end[wall, 1] = z[wall, 0], 0.0
+    end[vlim, 0] = z[vlim, 0] + z[vlim, 1] * delta
+    end[vlim, 1] = z[vlim, 1]
+    if fsat.any():
+        acc = np.where(regime == FSAT_POS, cfg.f_max, -cfg.f_max) / config_arrays(cfg).m
+        end[fsat, 0] = (z[:, 0] + z[:, 1] * delta + 0.5 * acc * delta**2)[fsat]
+        end[fsat, 1] = (z[:, 1] + acc * delta)[fsat]
+
+
+def _flagged(cfg: AgentsConfig, end: np.ndarray, regime: np.ndarray) -> np.ndarray:
+    """Vehicles with an event within the interval, as seen at its end."""
+    lo, hi = cfg.eps, cfg.l - cfg.eps
+    theta = end[:, 0]
+    wall = (regime == WALL_LO) | (regime == WALL_HI)
+    bad = ((theta < lo) | (theta > hi)) & ~wall
+    if not (math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max) or wall.any()):
+        return bad
+    v = end[:, 1]
+    arrays = config_arrays(cfg)
+    f = end[:, 2] - arrays.k * theta - arrays.d * v
+    free, fsat = regime == FREE, (regime == FSAT_POS) | (regime == FSAT_NEG)
+    bad |= (free | fsat) & (np.abs(v) > cfg.v_max)
+    bad |= free & (np.abs(f) > cfg.f_max)
+    bad |= (regime == FSAT_POS) & (f < cfg.f_max)
+    bad |= (regime == FSAT_NEG) & (f > -cfg.f_max)
+    bad |= (regime == VLIM_POS) & (f < 0.0)
+    bad |= (regime == VLIM_NEG) & (f > 0.0)
+    bad |= (regime == WALL_LO) & (f > 0.0)
+    bad |= (regime == WALL_HI) & (f < 0.0)
+    return bad
+
+
+def _coefficients(field, n: int) -> np.ndarray:
+    """(3, n) F0, F1, F2 from a held F (an array) or its polynomial coefficients (a sequence)."""
+    coef = [field] if isinstance(field, np.ndarray) and field.ndim == 1 else list(field)
+    out = np.zeros((3, n))
+    for j, c in enumerate(coef[:3]):
+        out[j] = c
+    return out
+
+
 def advance(
     cfg: AgentsConfig,
     theta: np.ndarray,
     theta_dot: np.ndarray,
-    field: np.ndarray | Callable[[float], np.ndarray],
+    field: np.ndarray | tuple[np.ndarray, ...],
     h: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(θ, θ', wall_hit) after h seconds of m θ'' = f(F(s), θ, θ') with walls and limits.
 
-    `field` is the field force F, held, or a function of the time s ∈ [0, h] into the step.
+    `field` is the field force F, held (an array), or its polynomial coefficients in the time
+    s ∈ [0, h] into the step, (F0, F1[, F2]) with F(s) = F0 + F1·s + F2·s².
     """
-    hit = np.zeros(theta.shape, dtype=bool)
+    n = theta.size
+    hit = np.zeros(n, dtype=bool)
     if cfg.law not in MOBILE_LAWS:
         return theta.copy(), np.zeros_like(theta_dot), hit
-    m = np.asarray(cfg.m)
-    lo, hi = cfg.eps, cfg.l - cfg.eps
-    n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9))
-    dt = h / n_sub
-    x, v = theta.copy(), theta_dot.copy()
-    force_at = field if callable(field) else (lambda s: field)
+    coef = _coefficients(field, n)
+    n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9), math.ceil(h * _rate_bound(cfg) - 1e-9))
+    delta = h / n_sub
+    prop = _propagator(cfg, delta)
+    z = np.empty((n, 5))
+    z[:, 0], z[:, 1] = theta, theta_dot
+    z[:, 2], z[:, 3], z[:, 4] = coef[0], coef[1], 2.0 * coef[2]
+    regime = _initial_regimes(cfg, z, hit)
+    vehicles: dict[int, _Vehicle] = {}
+    for _ in range(n_sub):
+        end = np.einsum("nij,nj->ni", prop, z)
+        if regime.any():
+            _regime_ends(cfg, z, end, regime, delta)
+        bad = _flagged(cfg, end, regime)
+        for i in np.flatnonzero(bad).tolist():
+            veh = vehicles.get(i) or vehicles.setdefault(i, _vehicle(cfg, i))
+            end[i], regime[i], wall = _interval(veh, z[i], int(regime[i]), delta)
+            hit[i] |= wall
+        z = end
+    return z[:, 0].copy(), z[:, 1].copy(), hit
 
-    def rhs(s: float, x: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return v, total_force(cfg, force_at(s), x, v) / m
 
-    for j in range(n_sub):
-        s0 = j * dt
-        k1x, k1v = rhs(s0, x, v)
-        k2x, k2v = rhs(s0 + 0.5 * dt, x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
-        k3x, k3v = rhs(s0 + 0.5 * dt, x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
-        k4x, k4v = rhs(s0 + dt, x + dt * k3x, v + dt * k3v)
-        x = x + dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-        v = v + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        v = np.clip(v, -cfg.v_max, cfg.v_max)
-        below, above = x < lo, x > hi
-        hit |= below | above
-        x = np.where(below, lo, np.where(above, hi, x))
-        v = np.where(below, np.maximum(v, 0.0), np.where(above, np.minimum(v, 0.0), v))
-    return x, v, hit
+def _vehicle(cfg: AgentsConfig, i: int) -> _Vehicle:
+    m, k, d = float(cfg.m[i]), float(cfg.k[i]), float(cfg.d[i])
+    return _Vehicle(
+        a=system_matrices(np.array([m]), np.array([k]), np.array([d]))[0],
+        m=m,
+        k=k,
+        d=d,
+        lo=cfg.eps,
+        hi=cfg.l - cfg.eps,
+        v_max=cfg.v_max,
+        f_max=cfg.f_max,
+    )
 
 
 class AgentsCore:
@@ -108,29 +470,28 @@ class AgentsCore:
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
-        theta0 = self.theta
-        field: np.ndarray | Callable[[float], np.ndarray]
-        if rates is None or not any(np.any(r) for r in rates):
-            field = field_force(self.cfg, theta0, y, w_minus, w_plus)
+        if rates is None:
+            zero = np.zeros_like(y)
+            dy, dwm, dwp = zero, zero, zero
         else:
             dy, dwm, dwp = self._inputs(*rates, rates=True)
-
-            def field(s: float) -> np.ndarray:
-                return field_force(
-                    self.cfg, theta0, y + dy * s, w_minus + dwm * s, w_plus + dwp * s
-                )
-
-        theta, theta_dot, hit = advance(self.cfg, self.theta, self.theta_dot, field, h)
+        cfg = self.cfg
+        if cfg.law not in MOBILE_LAWS:
+            self.theta_dot = np.zeros(cfg.n_agents)
+            return []
+        coef = field_force_coefficients(cfg, self.theta, y, w_minus, w_plus, dy, dwm, dwp)
+        theta, theta_dot, hit = advance(cfg, self.theta, self.theta_dot, coef, h)
         self.theta, self.theta_dot = theta, theta_dot
         warnings = []
-        for i in np.flatnonzero(hit):
-            if int(i) not in self._wall_reported:
-                self._wall_reported.add(int(i))
-                wall = self.cfg.eps if theta[i] <= self.cfg.eps else self.cfg.l - self.cfg.eps
-                warnings.append(
-                    f"agent {i + 1} reached the wall θ = {wall:g} (the limit [ε, l − ε]) and "
-                    "stopped there; it can leave it only inward (reported once)"
-                )
+        if hit.any():
+            for i in np.flatnonzero(hit).tolist():
+                if i not in self._wall_reported:
+                    self._wall_reported.add(i)
+                    wall = cfg.eps if theta[i] <= 0.5 * cfg.l else cfg.l - cfg.eps
+                    warnings.append(
+                        f"agent {i + 1} reached the wall θ = {wall:g} (the limit [ε, l − ε]) "
+                        "and stopped there; it can leave it only inward (reported once)"
+                    )
         return warnings
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -148,6 +509,13 @@ class AgentsCore:
         self._wall_reported = {int(i) for i in snap["wall_reported"]}
 
     def _inputs(self, *arrays: np.ndarray, rates: bool = False) -> tuple[np.ndarray, ...]:
-        keys = ("dy/dt", "dw_minus/dt", "dw_plus/dt") if rates else ("y", "w_minus", "w_plus")
         n = self.cfg.n_agents
+        try:
+            stack = np.array(arrays, dtype=float)
+        except (TypeError, ValueError):
+            stack = None
+        if stack is not None and stack.shape == (3, n) and np.isfinite(stack).all():
+            return tuple(stack)
+        # The slow path only names the offending input.
+        keys = ("dy/dt", "dw_minus/dt", "dw_plus/dt") if rates else ("y", "w_minus", "w_plus")
         return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=True))

@@ -16,9 +16,50 @@ dV2/dt has the cross term 2p Σ (Γy)_i (w+ − w−) θ_i', which this f_i canc
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from fmus.agents.config import MOBILE_LAWS, NON_INTERACTING_LAWS, AgentsConfig
+
+
+@dataclass(frozen=True)
+class ConfigArrays:
+    """A configuration's per-agent tuples as read-only float arrays (built once per config)."""
+
+    gamma: np.ndarray
+    m: np.ndarray
+    k: np.ndarray
+    d: np.ndarray
+    r: np.ndarray
+
+
+# id(cfg) → (cfg, arrays): the config is kept, so its id cannot be reused while cached.
+_ARRAYS: dict[int, tuple[AgentsConfig, ConfigArrays]] = {}
+
+
+def config_arrays(cfg: AgentsConfig) -> ConfigArrays:
+    """Γ, m, k, d, r of cfg as arrays; converting the tuples on every call would cost O(n²)."""
+    hit = _ARRAYS.get(id(cfg))
+    if hit is not None and hit[0] is cfg:
+        return hit[1]
+    arrays = {}
+    for name, value in (
+        ("gamma", cfg.gamma),
+        ("m", cfg.m),
+        ("k", cfg.k),
+        ("d", cfg.d),
+        ("r", cfg.r),
+    ):
+        a = np.array(value, dtype=float)
+        a.flags.writeable = False
+        arrays[name] = a
+    out = ConfigArrays(**arrays)
+    if len(_ARRAYS) >= 64:
+        _ARRAYS.clear()
+    _ARRAYS[id(cfg)] = (cfg, out)
+    return out
 
 
 def neighbour_mask(theta: np.ndarray, radius: float) -> np.ndarray:
@@ -30,9 +71,12 @@ def neighbour_mask(theta: np.ndarray, radius: float) -> np.ndarray:
 
 def network_sum(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
     """s_i = Σ_{j∈N_i} r_ij y_j (the networked readings; r_i y_i for the non-interacting laws)."""
+    arrays = config_arrays(cfg)
     if cfg.law in NON_INTERACTING_LAWS:
-        return np.asarray(cfg.r) * y
-    return (cfg.gamma_matrix * neighbour_mask(theta, cfg.R)) @ y
+        return arrays.r * y
+    if math.isinf(cfg.R):  # everyone hears everyone: the mask is all ones
+        return arrays.gamma @ y
+    return (arrays.gamma * neighbour_mask(theta, cfg.R)) @ y
 
 
 def feedback(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -52,10 +96,46 @@ def field_force(
         return -cfg.p * (w_plus - w_minus) * network_sum(cfg, theta, y)
     if cfg.law == "theorem1_as_printed":
         return -cfg.p * (w_minus - w_plus) * network_sum(cfg, theta, y)
-    r = np.asarray(cfg.r)
+    r = config_arrays(cfg).r
     if cfg.law == "corollary1":
         return -cfg.p * r * cfg.eps * (w_plus**2 - w_minus**2)
     return -cfg.p * r * cfg.eps * (w_minus**2 - w_plus**2)
+
+
+def field_force_coefficients(
+    cfg: AgentsConfig,
+    theta: np.ndarray,
+    y: np.ndarray,
+    w_minus: np.ndarray,
+    w_plus: np.ndarray,
+    y_rate: np.ndarray,
+    w_minus_rate: np.ndarray,
+    w_plus_rate: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F0, F1, F2) with F0 + F1·s + F2·s² = field_force(θ, y + ẏs, w− + ẇ−s, w+ + ẇ+s).
+
+    With inputs ramped linearly the field part of f is exactly quadratic in s: the networked
+    laws multiply two linear factors, the corollary laws square the edge samples. F0 is
+    field_force at s = 0, bit for bit. The neighbour sets are those of θ.
+    """
+    if cfg.law not in MOBILE_LAWS:
+        zero = np.zeros_like(y)
+        return zero, zero, zero
+    if cfg.law in ("theorem1", "theorem1_as_printed"):
+        if cfg.law == "theorem1":
+            g, dg = w_plus - w_minus, w_plus_rate - w_minus_rate
+        else:
+            g, dg = w_minus - w_plus, w_minus_rate - w_plus_rate
+        s0 = network_sum(cfg, theta, y)
+        s1 = network_sum(cfg, theta, y_rate)
+        return -cfg.p * g * s0, -cfg.p * (g * s1 + dg * s0), -cfg.p * dg * s1
+    c = -cfg.p * config_arrays(cfg).r * cfg.eps
+    if cfg.law == "corollary1":
+        a, da, b, db = w_plus, w_plus_rate, w_minus, w_minus_rate
+    else:
+        a, da, b, db = w_minus, w_minus_rate, w_plus, w_plus_rate
+    # c·(a² − b²) with a, b linear in s.
+    return c * (a**2 - b**2), c * (2.0 * (a * da - b * db)), c * (da**2 - db**2)
 
 
 def total_force(
@@ -64,5 +144,6 @@ def total_force(
     """f = field − k θ − d θ', clipped to ±f_max; zero for the laws that hold θ0."""
     if cfg.law not in MOBILE_LAWS:
         return np.zeros_like(theta)
-    f = field - np.asarray(cfg.k) * theta - np.asarray(cfg.d) * theta_dot
+    arrays = config_arrays(cfg)
+    f = field - arrays.k * theta - arrays.d * theta_dot
     return np.clip(f, -cfg.f_max, cfg.f_max)
