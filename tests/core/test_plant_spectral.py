@@ -1,0 +1,218 @@
+"""The plant's sine basis: the DST-I, the eigenpairs of M and S, the batched box drive, and the
+spectral TR-BDF2 against an independent physical-space solve (sparse LU, box by box)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+import scipy.fft
+import scipy.sparse.linalg as spla
+
+from fmus.plant.config import PlantConfig
+from fmus.plant.core import _BDF_A, _BDF_B, _D, _GAMMA, PlantCore
+from fmus.plant.delay import ConstantDelay, SineDelay
+from fmus.plant.space import (
+    box_drive,
+    box_load,
+    box_readings,
+    dst1,
+    mass_and_stiffness,
+    mass_matvec,
+    odd_extension,
+    sine_eigenvalues,
+    stiffness_matvec,
+)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 199, 256, 997, 1999])
+def test_dst1_matches_scipy(n):
+    x = np.random.default_rng(n).normal(size=(3, n))
+    ref = scipy.fft.dst(x, type=1, axis=-1) / 2.0  # scipy's DST-I carries a factor 2
+    got = dst1(x)
+    assert np.max(np.abs(got - ref)) < 1e-13 * np.max(np.abs(ref))
+    # Its own inverse up to 2/(n + 1).
+    assert np.max(np.abs(dst1(got) * 2.0 / (n + 1) - x)) < 1e-13 * np.max(np.abs(x))
+
+
+@pytest.mark.parametrize("n_cells", [40, 201])
+def test_sine_vectors_diagonalise_mass_and_stiffness(n_cells):
+    dx = 1.0 / n_cells
+    mu, sigma = sine_eigenvalues(n_cells, dx)
+    j = np.arange(1, n_cells)
+    for k in (1, 2, n_cells // 3, n_cells - 1):
+        v = np.sin(np.pi * j * k / n_cells)
+        assert np.allclose(mass_matvec(v, dx), mu[k - 1] * v, rtol=0, atol=1e-14)
+        assert np.allclose(stiffness_matvec(v, dx), sigma[k - 1] * v, rtol=0, atol=1e-9)
+
+
+def reference_drive(theta, u, row, n_rows, eps, dx, n_cells):
+    """The drive rows box by box with `box_load` (the per-box exact integrals)."""
+    out = np.zeros((n_rows, n_cells - 1))
+    for s in range(theta.shape[0]):
+        for th, ui in zip(theta[s], u[s], strict=True):
+            lo, g = box_load(th, eps, dx, n_cells)
+            out[row[s], lo : lo + g.size] += g * ui
+    return out
+
+
+@pytest.mark.parametrize("n_cells", [29, 40, 41, 200])
+def test_batched_drive_equals_the_boxes_one_by_one(n_cells):
+    """Boxes anywhere, also across and beyond both ends, overlapping, and summed into rows."""
+    rng = np.random.default_rng(n_cells)
+    eps, dx = 0.035, 1.0 / n_cells
+    for trial in range(100):
+        theta = rng.uniform(-0.1, 1.1, (4, 3))
+        if trial % 4 == 0:  # edges exactly on the ends and on nodes
+            theta[0] = (0.0, 1.0, eps)
+            theta[1] = (1.0 - eps, 5 * dx + eps, 0.5)
+        u = rng.normal(size=(4, 3))
+        row = np.array([0, 0, 1, 2])
+        got = box_drive(theta, u, row, 3, eps, dx, n_cells)
+        ref = odd_extension(reference_drive(theta, u, row, 3, eps, dx, n_cells))
+        # Rounding only, on the scale of the summed edge steps dx·Σ|u|.
+        assert np.max(np.abs(got - ref)) < 1e-14 * dx * np.abs(u).sum()
+
+
+def test_readings_are_the_box_loads_against_the_field():
+    n_cells, eps = 157, 0.035
+    dx = 1.0 / n_cells
+    w = np.random.default_rng(3).normal(size=n_cells - 1)
+    full = np.concatenate(([0.0], w, [0.0]))
+    theta = np.array([-0.02, 0.01, 0.2, 0.5 + dx / 3, 0.99, 1.03])
+    ref = []
+    for th in theta:
+        lo, g = box_load(th, eps, dx, n_cells)
+        ref.append(g @ w[lo : lo + g.size])
+    assert np.max(np.abs(box_readings(full, theta, eps, dx) - np.array(ref))) < 1e-15
+
+
+class PhysicalReference:
+    """The plant by TR-BDF2 on the nodal values with sparse LU and box-by-box loads: the same
+    semi-discretisation, solved without the sine basis (no predictor: τ ≥ dt here)."""
+
+    def __init__(self, cfg: PlantConfig) -> None:
+        self.cfg = cfg
+        self.dx = cfg.dx
+        self.nodes = np.arange(1, cfg.n_cells) * self.dx
+        m, s = mass_and_stiffness(cfg.n_unknowns, self.dx)
+        self.m = m
+        self.a = -cfg.a1 * s + cfg.a2 * m
+        self.times = [0.0]
+        self.fields = [cfg.history(0.0, self.nodes, cfg.l)]
+
+    def past(self, td):
+        if td <= 0.0:
+            return self.cfg.history(td, self.nodes, self.cfg.l)
+        return np.array([np.interp(td, self.times, col) for col in np.array(self.fields).T])
+
+    def forcing(self, s, t, theta, theta_dot, u, u_rate):
+        g = np.zeros(self.cfg.n_unknowns)
+        for th, thd, ui, dui in zip(theta, theta_dot, u, u_rate, strict=True):
+            lo, vals = box_load(th + thd * (s - t), self.cfg.eps, self.dx, self.cfg.n_cells)
+            g[lo : lo + vals.size] += vals * (ui + dui * (s - t))
+        td = s - self.cfg.delay(s)
+        return g + self.cfg.a3 * (self.m @ self.past(td))
+
+    def step(self, t, h, theta, theta_dot, u, u_rate):
+        m = max(1, math.ceil(h / self.cfg.dt_max - 1e-9))
+        dt = h / m
+        lu = spla.splu((self.m - (_D * dt) * self.a).tocsc())
+        for j in range(m):
+            s0, s1 = t + j * dt, t + (j + 1) * dt
+            f0, fg, f1 = (
+                self.forcing(s, t, theta, theta_dot, u, u_rate) for s in (s0, s0 + _GAMMA * dt, s1)
+            )
+            w0 = self.fields[-1]
+            wg = lu.solve(self.m @ w0 + (_D * dt) * (self.a @ w0 + f0 + fg))
+            w1 = lu.solve(self.m @ (_BDF_A * wg - _BDF_B * w0) + (_D * dt) * f1)
+            self.times.append(s1)
+            self.fields.append(w1)
+
+
+@pytest.mark.parametrize("delay", [ConstantDelay(0.3), SineDelay(0.4, 0.1, 2.0)])
+def test_spectral_steps_equal_the_physical_space_solve(delay):
+    """Moving boxes, ramped u, the history φ and then the stored past: the sine-basis stepper
+    reproduces the nodal TR-BDF2 to rounding (both sides of t − τ(t) = t0 are crossed)."""
+    cfg = PlantConfig(n_cells=64, dt_max=0.02, delay=delay, a3=0.4)
+    core, ref = PlantCore(cfg), PhysicalReference(cfg)
+    theta, theta_dot = np.array([0.2, 0.8]), np.array([0.3, -0.25])
+    for k in range(60):
+        t, h = 0.05 * k, 0.05
+        u, du = np.array([-2.0 + 0.1 * k, 1.5]), np.array([0.5, -0.3])
+        core.step(t, h, theta, theta_dot, u, du)
+        ref.step(t, h, theta, theta_dot, u, du)
+        theta = theta + theta_dot * h
+        theta_dot = -theta_dot if k % 10 == 9 else theta_dot
+    err = np.max(np.abs(core.field - ref.fields[-1]))
+    print(
+        f"{delay}: max |spectral − nodal| = {err:.2e}, max |w| = {np.max(np.abs(core.field)):.3f}"
+    )
+    assert err < 1e-12 * np.max(np.abs(ref.fields[-1]))
+    out = core.outputs()
+    w = ref.fields[-1]
+    assert out.w_norm == pytest.approx(math.sqrt(w @ (ref.m @ w)), rel=1e-12)
+
+
+def test_delay_shorter_than_the_step_is_predicted_and_corrected():
+    """τ < dt: the delayed term lies inside the step (predictor, one correction); the mode rate
+    is still the Lambert-W one and the error falls as dt²."""
+    from fmus.plant.core import mode_growth_rate
+    from fmus.plant.history import ModeHistory
+
+    a1, a2, a3, tau = 0.02, 0.1, -1.5, 0.004
+    lam = mode_growth_rate(a1, a2, a3, 1.0, 1, tau).real
+    errs = []
+    for dt in (0.04, 0.02, 0.01, 0.005):
+        cfg = PlantConfig(
+            a1=a1,
+            a2=a2,
+            a3=a3,
+            delay=ConstantDelay(tau),
+            history=ModeHistory(1.0, lam, 1),
+            n_cells=400,
+            dt_max=dt,
+        )
+        core = PlantCore(cfg)
+        zero = np.zeros(2)
+        for j in range(round(2.0 / dt)):
+            core.step(j * dt, dt, zero + 0.5, zero, zero)
+        exact = math.exp(lam * 2.0) * math.sqrt(0.5)
+        errs.append(abs(core.outputs().w_norm - exact) / exact)
+    orders = [math.log2(a / b) for a, b in itertools.pairwise(errs)]
+    print(f"τ = {tau} < dt: errors {errs}, orders {orders}")
+    assert errs[-1] < 1e-4
+    assert min(orders) > 1.7
+
+
+def test_the_run_time_path_imports_no_scipy():
+    """Both cores and the FMU parameter tables, stepped and read, leave scipy unimported."""
+    code = textwrap.dedent(
+        """
+        import sys
+        import numpy as np
+        from fmus.agents.config import AgentsConfig
+        from fmus.agents.core import AgentsCore
+        from fmus.agents.params import agents_config, agents_parameters
+        from fmus.plant.config import PlantConfig
+        from fmus.plant.core import PlantCore
+        from fmus.plant.params import PLANT_PARAMETERS, plant_config
+        plant = PlantCore(PlantConfig())
+        agents = AgentsCore(AgentsConfig(v_max=0.01, f_max=0.001))
+        for k in range(300):
+            out = plant.outputs()
+            a = agents.outputs(out.y, out.w_minus, out.w_plus)
+            plant.step(k * 0.01, 0.01, a.theta, a.theta_dot, a.u, a.u)
+            agents.step(0.01, out.y, out.w_minus, out.w_plus, (out.y, out.y, out.y))
+        loaded = sorted(m for m in sys.modules if m.split(".")[0] == "scipy")
+        print(loaded)
+        assert not loaded, loaded
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
