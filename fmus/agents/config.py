@@ -63,7 +63,7 @@ class AgentsConfig:
     theta_dot0: tuple[float, ...] = (0.0, 0.0)
     v_max: float = math.inf
     f_max: float = math.inf
-    dt_max: float = 0.001
+    dt_max: float = 0.01
 
     def __post_init__(self) -> None:
         n = self.n_agents
@@ -95,7 +95,7 @@ class AgentsConfig:
             v = getattr(self, key)
             if not (v > 0.0) or math.isnan(v):
                 raise ConfigError(key, f"= {v} is invalid: a limit must be > 0 (∞ for none)")
-        require_positive("dt_max", self.dt_max, "the largest internal step dt_max")
+        require_positive("dt_max", self.dt_max, "the largest interval between event checks dt_max")
         if not math.isfinite(self.dt_max):
             raise ConfigError("dt_max", "must be finite")
         self._check_gamma()

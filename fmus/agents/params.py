@@ -37,7 +37,12 @@ def agents_parameters(n: int) -> tuple[ParamSpec, ...]:
         ParamSpec("R", _D.R, "neighbour radius R [m], > 0 (INF: everyone is a neighbour)", "m"),
         ParamSpec("v_max", _D.v_max, "speed limit [m/s], > 0 (INF: none)", "m/s"),
         ParamSpec("f_max", _D.f_max, "force limit [N], > 0 (INF: none)", "N"),
-        ParamSpec("dt_max", _D.dt_max, "largest RK4 substep [s], > 0", "s"),
+        ParamSpec(
+            "dt_max",
+            _D.dt_max,
+            "largest interval between checks for wall, v_max and f_max events [s], > 0",
+            "s",
+        ),
     ]
     theta0 = paper_positions(n)
     for i in range(n):
