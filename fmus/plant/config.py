@@ -36,7 +36,7 @@ class PlantConfig:
     eps: float = 0.035
     delay: DelayProfile = field(default_factory=ConstantDelay)
     history: History = field(default_factory=PaperHistory)
-    n_cells: int = 200
+    n_cells: int = 1200
     dt_max: float = 0.01
     sensor: str = "exact"
     n_profile: int = 101
