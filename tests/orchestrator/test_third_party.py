@@ -275,7 +275,7 @@ def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp
     # The SSP's parameter set reached the FMUs with its types.
     last = rows[-1]
     assert last["agents::law[STR]"] == "theorem1"
-    assert last["plant::n_cells[INT]"] == "200"
+    assert last["plant::n_cells[INT]"] == str(case.plant["n_cells"])
     assert float(last["agents::R[REAL]"]) == sys.float_info.max  # ∞ in the SSD: see export.py
     assert float(last["plant::a1[REAL]"]) == 0.003
     got = 0.0
