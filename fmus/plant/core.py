@@ -30,11 +30,10 @@ from fmus.plant.buffer import HistoryBuffer
 from fmus.plant.config import PlantConfig
 from fmus.plant.space import (
     box_drive,
-    box_readings,
     dst1_of_odd,
     mass_matvec,
-    nodal_interpolation,
     odd_extension,
+    probe_field,
     sine_eigenvalues,
 )
 
@@ -113,6 +112,7 @@ class PlantCore:
         self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
         self._buffer.push(self.t0, self._transform(odd_extension(self._history(self.t0))))
         self._full: np.ndarray | None = None
+        self._odd = np.zeros(2 * cfg.n_cells)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
         # Every point value an output needs, in one interpolation: θ − ε, θ + ε, the profile.
@@ -139,8 +139,11 @@ class PlantCore:
         """w at the nodes 0..N (zeros at both ends): one inverse transform per state."""
         if self._full is None:
             n_cells = self.cfg.n_cells
+            z = self._odd  # the odd extension's zeros at 0 and N are never written
+            z[1:n_cells] = c = self._buffer.latest
+            np.negative(c[::-1], out=z[n_cells + 1 :])
             full = np.zeros(n_cells + 1)
-            full[1:n_cells] = dst1_of_odd(odd_extension(self._buffer.latest))
+            full[1:n_cells] = dst1_of_odd(z)
             self._full = full
         return self._full
 
@@ -373,12 +376,11 @@ class PlantCore:
         probe = self._probe
         probe[:n] = self.theta_box - eps
         probe[n : 2 * n] = self.theta_box + eps
-        vals = nodal_interpolation(full, self.dx, probe)
+        exact = self.cfg.sensor == "exact"
+        vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0)
         w_minus, w_plus = vals[:n], vals[n : 2 * n]
-        if self.cfg.sensor == "two_point":
-            y = eps * (w_minus + w_plus)
-        else:
-            y = box_readings(full, self.theta_box, eps, self.dx)
+        # y = ∫_{θ−ε}^{θ+ε} w_h from the integrals to both edges, or the two-point rule.
+        y = integrals[n:] - integrals[:n] if exact else eps * (w_minus + w_plus)
         c = self._buffer.latest
         return PlantOutputs(
             y=y,
@@ -393,8 +395,8 @@ class PlantCore:
         return finite_inputs(key, values, self.cfg.n_agents)
 
     def _outside_warnings(self, theta: np.ndarray) -> list[str]:
-        out = []
-        if np.all((theta >= 0.0) & (theta <= self.cfg.l)):
+        out: list[str] = []
+        if theta.min() >= 0.0 and theta.max() <= self.cfg.l:
             return out
         for i, th in enumerate(theta):
             if (th < 0.0 or th > self.cfg.l) and i not in self._outside_reported:

@@ -92,72 +92,34 @@ def box_drive(
     contributes ω·dx·C((e − x_j)/dx) (`hat_antiderivative`): ω·dx at every node left of its
     cell j_e = ⌊e/dx⌋, ω·dx·(1/2 + f − f²/2) at j_e and ω·dx·f²/2 at j_e + 1 (f = e/dx − j_e),
     nothing to its right. The weights of a box sum to zero, so the "left of" parts are the
-    cumsum of −ω placed at j_e; on the mirrored half, z_{2N−k} = −g_k, they are the cumsum of
-    −ω placed at 2N − j_e + 1 (the left half's cumsum adds nothing there, being −Σω = 0). So
-    every row costs two scatters and one cumsum, O(N) plus O(1) per box, however wide and
-    however many the boxes. Rows that share a row index are summed.
+    cumsum of −ω placed at j_e. Every row thus costs one scatter (the steps and the local parts
+    side by side) and one cumsum, O(N) plus O(1) per box, however wide and however many the
+    boxes. Terms that share a row index are summed.
     """
-    two_n = 2 * n_cells
-    e = np.concatenate((theta + eps, theta - eps), axis=1)
-    e = np.clip(e / dx, 0.0, n_cells)  # in cells; j_e = N only for e = l, where f = 0
-    w = np.concatenate((u, -u), axis=1)
+    width = n_cells + 1  # nodes 0..N; the end nodes are no unknowns and are dropped
+    # Edges θ ± ε in cells, clipped to [0, N]: j_e = N only at e = l, where f = 0.
+    e = np.minimum(np.maximum((theta[..., None] + np.array((eps, -eps))) / dx, 0.0), n_cells)
     je = np.floor(e)
     f = e - je
-    half_f2 = 0.5 * f * f
-    je = je.astype(np.int64)
-    base = (row * two_n)[:, None]
-    left = base + je
-    # Entries that fall beyond the row (mirrors of node 0, or of steps that act on no node)
-    # go to column N, which is zeroed below; the steps there carry no weight.
-    spare = base + n_cells
-    mirror = np.where(je > 0, base + (two_n - je), spare)
-    mirror_step = np.where(je > 1, mirror + 1, spare)
-    # Steps: −ω at j_e (left half) and at 2N − j_e + 1 (mirrored half).
-    steps = np.bincount(
-        np.concatenate((left.ravel(), mirror_step.ravel())),
-        weights=np.concatenate(((-w).ravel(), np.where(je > 1, -w, 0.0).ravel())),
-        minlength=n_rows * two_n,
-    )
-    near = w * (0.5 + f - half_f2)
-    far = w * half_f2
-    local = np.bincount(
-        np.concatenate(
-            (
-                left.ravel(),
-                np.minimum(left + 1, spare).ravel(),
-                mirror.ravel(),
-                (base + (two_n - 1 - je)).ravel(),
-            )
-        ),
-        weights=np.concatenate((near.ravel(), far.ravel(), (-near).ravel(), (-far).ravel())),
-        minlength=n_rows * two_n,
-    )
-    z = np.cumsum(steps.reshape(n_rows, two_n), axis=1)
-    z += local.reshape(n_rows, two_n)
-    z[:, 0] = 0.0  # the Dirichlet nodes are no unknowns
+    w = u[..., None] * np.array((1.0, -1.0))
+    wf2 = w * (0.5 * f * f)
+    base = (row * width)[:, None, None]
+    at = je.astype(np.int64) + base
+    # One scatter: the steps −ω at j_e into the first n_rows·width entries, the local parts at
+    # j_e and j_e + 1 into the second (j_e + 1 = N + 1 carries f = 0: it is moved onto N).
+    half = n_rows * width
+    local = at + half
+    idx = np.concatenate((at, local, np.minimum(local + 1, base + (half + n_cells))), axis=None)
+    weights = np.concatenate((-w, w * (0.5 + f) - wf2, wf2), axis=None)
+    both = np.bincount(idx, weights=weights, minlength=2 * n_rows * width)
+    g = both[: n_rows * width].reshape(n_rows, width).cumsum(axis=1)
+    g += both[n_rows * width :].reshape(n_rows, width)
+    z = np.empty((n_rows, 2 * n_cells))
+    z[:, 0] = 0.0
+    np.multiply(g[:, 1:n_cells], dx, out=z[:, 1:n_cells])
     z[:, n_cells] = 0.0
-    z *= dx
+    np.multiply(g[:, n_cells - 1 : 0 : -1], -dx, out=z[:, n_cells + 1 :])
     return z
-
-
-def box_readings(full: np.ndarray, theta: np.ndarray, eps: float, dx: float) -> np.ndarray:
-    """y_i = ∫_{θi−ε}^{θi+ε} w_h dx = g(θ_i)·w, exactly, from the P1 field's antiderivative.
-
-    `full` holds w at the nodes 0..N (zeros at the ends). With I_j = ∫_0^{x_j} w_h (trapezoids,
-    exact for P1) and f = x/dx − j, ∫_0^x w_h = I_j + dx·(f·w_j + f²/2·(w_{j+1} − w_j)); the
-    parts of a box beyond [0, l] read nothing.
-    """
-    n_cells = full.size - 1
-    integral = np.empty(n_cells + 1)
-    integral[0] = 0.0
-    np.cumsum(0.5 * dx * (full[:-1] + full[1:]), out=integral[1:])
-    x = np.clip(np.concatenate((theta + eps, theta - eps)) / dx, 0.0, n_cells)
-    j = np.minimum(x.astype(np.int64), n_cells - 1)
-    f = x - j
-    wj = full[j]
-    val = integral[j] + dx * f * (wj + 0.5 * f * (full[j + 1] - wj))
-    n = theta.size
-    return val[:n] - val[n:]
 
 
 def point_values(w: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
@@ -169,11 +131,34 @@ def point_values(w: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
 
 def nodal_interpolation(full: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
     """w_h(xs) from the nodal values at 0..N (`full`, zeros at both ends): zero beyond [0, l]."""
+    return probe_field(full, dx, xs)[0]
+
+
+def probe_field(
+    full: np.ndarray, dx: float, xs: np.ndarray, n_integrals: int = 0
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(w_h(xs), ∫_0^{x} w_h for the first n_integrals points x of xs), both exact for the P1
+    field whose nodal values at 0..N are `full` (zeros at the ends; w_h = 0 beyond [0, l]).
+
+    With x in cell j, f = x/dx − j: w_h(x) = w_j + f·(w_{j+1} − w_j) and, with the trapezoid
+    sums I_j = ∫_0^{x_j} w_h, ∫_0^x w_h = I_j + dx·f·(w_j + f/2·(w_{j+1} − w_j)). A box reading
+    y = ∫_{θ−ε}^{θ+ε} w_h = g(θ)·w is the difference of two such integrals.
+    """
     n_cells = full.size - 1
-    x = np.clip(xs / dx, 0.0, n_cells)
+    x = np.minimum(np.maximum(xs / dx, 0.0), n_cells)
     j = np.minimum(x.astype(np.int64), n_cells - 1)
+    f = x - j
     wj = full[j]
-    return wj + (x - j) * (full[j + 1] - wj)
+    dw = full[j + 1] - wj
+    values = wj + f * dw
+    if not n_integrals:
+        return values, None
+    trapezoids = np.empty(n_cells + 1)  # 2/dx · I_j
+    trapezoids[0] = 0.0
+    np.cumsum(full[:-1] + full[1:], out=trapezoids[1:])
+    k, fk = j[:n_integrals], f[:n_integrals]
+    integrals = dx * (0.5 * trapezoids[k] + fk * (wj[:n_integrals] + 0.5 * fk * dw[:n_integrals]))
+    return values, integrals
 
 
 def mass_matvec(w: np.ndarray, dx: float) -> np.ndarray:

@@ -20,11 +20,12 @@ from fmus.plant.delay import ConstantDelay, SineDelay
 from fmus.plant.space import (
     box_drive,
     box_load,
-    box_readings,
     dst1,
     mass_and_stiffness,
     mass_matvec,
     odd_extension,
+    point_values,
+    probe_field,
     sine_eigenvalues,
     stiffness_matvec,
 )
@@ -80,6 +81,7 @@ def test_batched_drive_equals_the_boxes_one_by_one(n_cells):
 
 
 def test_readings_are_the_box_loads_against_the_field():
+    """y from the P1 field's antiderivative at both edges equals g(θ)·w, box by box."""
     n_cells, eps = 157, 0.035
     dx = 1.0 / n_cells
     w = np.random.default_rng(3).normal(size=n_cells - 1)
@@ -89,7 +91,11 @@ def test_readings_are_the_box_loads_against_the_field():
     for th in theta:
         lo, g = box_load(th, eps, dx, n_cells)
         ref.append(g @ w[lo : lo + g.size])
-    assert np.max(np.abs(box_readings(full, theta, eps, dx) - np.array(ref))) < 1e-15
+    n = theta.size
+    xs = np.concatenate((theta - eps, theta + eps, [0.0, 0.3, 1.0, 1.2]))
+    values, integrals = probe_field(full, dx, xs, 2 * n)
+    assert np.max(np.abs(integrals[n:] - integrals[:n] - np.array(ref))) < 1e-15
+    assert np.array_equal(values, point_values(w, dx, xs))
 
 
 class PhysicalReference:
