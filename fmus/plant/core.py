@@ -113,6 +113,7 @@ class PlantCore:
         self._buffer.push(self.t0, self._transform(odd_extension(self._history(self.t0))))
         self._full: np.ndarray | None = None
         self._odd = np.zeros(2 * cfg.n_cells)
+        self._zeros = np.zeros(cfg.n_agents)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
         # Every point value an output needs, in one interpolation: θ − ε, θ + ε, the profile.
@@ -142,8 +143,9 @@ class PlantCore:
             z = self._odd  # the odd extension's zeros at 0 and N are never written
             z[1:n_cells] = c = self._buffer.latest
             np.negative(c[::-1], out=z[n_cells + 1 :])
-            full = np.zeros(n_cells + 1)
-            full[1:n_cells] = dst1_of_odd(z)
+            full = np.empty(n_cells + 1)
+            full[0] = full[n_cells] = 0.0
+            np.multiply(np.fft.rfft(z)[1:n_cells].imag, -0.5, out=full[1:n_cells])
             self._full = full
         return self._full
 
@@ -201,7 +203,7 @@ class PlantCore:
         """Advance from t to t + h with boxes at θ + θ'·(s − t) and u + u̇·(s − t) (u̇ = 0:
         held); returns the warnings to log once."""
         n = self.cfg.n_agents
-        raw = (theta, theta_dot, u, np.zeros(n) if u_rate is None else u_rate)
+        raw = (theta, theta_dot, u, self._zeros if u_rate is None else u_rate)
         try:
             ins = np.array(raw, dtype=float)
         except (TypeError, ValueError):
@@ -210,7 +212,7 @@ class PlantCore:
             # One check of all four on the way in; this slow path only names the culprit.
             for key, v in zip(("theta", "theta_dot", "u", "du/dt"), raw, strict=True):
                 self._check(key, v)
-        theta, theta_dot, u, u_rate = ins
+        theta, theta_dot = ins[0], ins[1]
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         if not math.isfinite(t) or abs(t - self.t) > 1e-9 * max(1.0, abs(t)):
@@ -223,35 +225,31 @@ class PlantCore:
         st = self._factors(h / m, m)
         times = (t + st.offsets).tolist()
         times[-1] = t + h
-        td, known = self._forcing(times, st, theta, theta_dot, u, u_rate)
+        td, known = self._forcing(times, st, ins)
         for j in range(m):
             kj = None if known is None else known[2 * j : 2 * j + 2]
             c1 = self._tr_bdf2(st, times[2 * j : 2 * j + 3], td[2 * j : 2 * j + 3], kj)
             self._buffer.push(times[2 * j + 2], c1)
         self._full = None
         end = theta + theta_dot * h
-        warnings += self._outside_warnings(end)
+        if end.min() < 0.0 or end.max() > self.cfg.l:
+            warnings += self._outside_warnings(end)
         self.theta_box = end
         return warnings
 
     def _forcing(
-        self,
-        times: list[float],
-        st: _Stages,
-        theta: np.ndarray,
-        theta_dot: np.ndarray,
-        u: np.ndarray,
-        u_rate: np.ndarray,
+        self, times: list[float], st: _Stages, ins: np.ndarray
     ) -> tuple[list[float | None], np.ndarray | None]:
         """The part of every stage's forcing that does not depend on the step's own result.
 
-        Returns (td, known). td[r] = s_r − τ(s_r) where the delayed term comes from the stored
-        coefficients (None where there is none to read: a3 = 0, or s_r − τ(s_r) ≤ t0, when the
-        history φ is used instead). known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1)
-        for internal step j, where K is the transformed box drive plus a3·M·φ(s − τ(s)) — the
-        two stage-0 rows are summed before the transform, which is linear, so a step costs
-        two transforms (known is None when every row is zero). The box drive of all stages
-        is built at once and summed into those rows in the scatter itself.
+        `ins` holds the rows θ, θ', u, u̇ of the step. Returns (td, known). td[r] = s_r − τ(s_r)
+        where the delayed term comes from the stored coefficients (None where there is none to
+        read: a3 = 0, or s_r − τ(s_r) ≤ t0, when the history φ is used instead).
+        known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1) for internal step j, where K
+        is the transformed box drive plus a3·M·φ(s − τ(s)): the two stage-0 rows are summed
+        before the transform, which is linear, so a step costs two transforms (known is None
+        when every row is zero). The box drive of all stages is built at once and summed into
+        those rows in the scatter itself.
         """
         a3, t0, delay = self.cfg.a3, self.t0, self.cfg.delay
         td: list[float | None] = [None] * len(times)
@@ -263,14 +261,16 @@ class PlantCore:
                     td[r] = x
                 else:
                     past.append((r, x))
-        acting = bool(u.any()) or bool(u_rate.any())
+        acting = bool(ins[2:].any())
         if not (acting or past):
             return td, None
         n_cells, rows = self.cfg.n_cells, len(times) - 1
         if acting:
+            # θ + θ'·s and u + u̇·s at every stage offset s, both at once.
+            moved = ins[0::2, None, :] + st.use_offsets[:, None] * ins[1::2, None, :]
             z = box_drive(
-                theta + np.multiply.outer(st.use_offsets, theta_dot),
-                u + np.multiply.outer(st.use_offsets, u_rate),
+                moved[0],
+                moved[1],
                 st.use_rows,
                 rows,
                 self.cfg.eps,
@@ -374,8 +374,8 @@ class PlantCore:
         full = self._nodal()
         eps, n = self.cfg.eps, self.cfg.n_agents
         probe = self._probe
-        probe[:n] = self.theta_box - eps
-        probe[n : 2 * n] = self.theta_box + eps
+        np.subtract(self.theta_box, eps, out=probe[:n])
+        np.add(self.theta_box, eps, out=probe[n : 2 * n])
         exact = self.cfg.sensor == "exact"
         vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0)
         w_minus, w_plus = vals[:n], vals[n : 2 * n]

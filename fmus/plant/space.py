@@ -64,6 +64,9 @@ def sine_eigenvalues(n_cells: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- the box --------------------------------------------------------------------------------
+_EDGE_SIGNS = np.array((1.0, -1.0))  # the weight of a box's edges θ + ε and θ − ε
+
+
 def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np.ndarray]:
     """Exact g_j = ∫_{θ−ε}^{θ+ε} φ_j dx as (first unknown index, values); zero outside [0, l]."""
     a, b = theta - eps, theta + eps
@@ -92,28 +95,24 @@ def box_drive(
     contributes ω·dx·C((e − x_j)/dx) (`hat_antiderivative`): ω·dx at every node left of its
     cell j_e = ⌊e/dx⌋, ω·dx·(1/2 + f − f²/2) at j_e and ω·dx·f²/2 at j_e + 1 (f = e/dx − j_e),
     nothing to its right. The weights of a box sum to zero, so the "left of" parts are the
-    cumsum of −ω placed at j_e. Every row thus costs one scatter (the steps and the local parts
-    side by side) and one cumsum, O(N) plus O(1) per box, however wide and however many the
-    boxes. Terms that share a row index are summed.
+    cumsum of −ω placed at j_e, and the local parts are the cumsum of their differences placed
+    at j_e, j_e + 1, j_e + 2. Every row thus costs one scatter and one cumsum, O(N) plus O(1)
+    per box, however wide and however many the boxes. Terms that share a row index are summed.
     """
-    width = n_cells + 1  # nodes 0..N; the end nodes are no unknowns and are dropped
+    width = n_cells + 3  # nodes 0..N + 2: the end nodes and beyond are no unknowns
     # Edges θ ± ε in cells, clipped to [0, N]: j_e = N only at e = l, where f = 0.
-    e = np.minimum(np.maximum((theta[..., None] + np.array((eps, -eps))) / dx, 0.0), n_cells)
+    e = theta[..., None] * (1.0 / dx) + np.array((eps / dx, -eps / dx))
+    e = np.minimum(np.maximum(e, 0.0), n_cells)
     je = np.floor(e)
     f = e - je
-    w = u[..., None] * np.array((1.0, -1.0))
-    wf2 = w * (0.5 * f * f)
-    base = (row * width)[:, None, None]
-    at = je.astype(np.int64) + base
-    # One scatter: the steps −ω at j_e into the first n_rows·width entries, the local parts at
-    # j_e and j_e + 1 into the second (j_e + 1 = N + 1 carries f = 0: it is moved onto N).
-    half = n_rows * width
-    local = at + half
-    idx = np.concatenate((at, local, np.minimum(local + 1, base + (half + n_cells))), axis=None)
-    weights = np.concatenate((-w, w * (0.5 + f) - wf2, wf2), axis=None)
-    both = np.bincount(idx, weights=weights, minlength=2 * n_rows * width)
-    g = both[: n_rows * width].reshape(n_rows, width).cumsum(axis=1)
-    g += both[n_rows * width :].reshape(n_rows, width)
+    w = u[..., None] * _EDGE_SIGNS
+    far = w * (0.5 * f * f)  # at j_e + 1
+    near = w * (0.5 + f) - far  # at j_e
+    at = je.astype(np.int64) + (row * width)[:, None, None]
+    idx = np.concatenate((at, at + 1, at + 2), axis=None)
+    weights = np.concatenate((near - w, far - near, -far), axis=None)
+    g = np.bincount(idx, weights=weights, minlength=n_rows * width).reshape(n_rows, width)
+    g = g.cumsum(axis=1)
     z = np.empty((n_rows, 2 * n_cells))
     z[:, 0] = 0.0
     np.multiply(g[:, 1:n_cells], dx, out=z[:, 1:n_cells])
@@ -153,11 +152,10 @@ def probe_field(
     values = wj + f * dw
     if not n_integrals:
         return values, None
-    trapezoids = np.empty(n_cells + 1)  # 2/dx · I_j
-    trapezoids[0] = 0.0
-    np.cumsum(full[:-1] + full[1:], out=trapezoids[1:])
-    k, fk = j[:n_integrals], f[:n_integrals]
-    integrals = dx * (0.5 * trapezoids[k] + fk * (wj[:n_integrals] + 0.5 * fk * dw[:n_integrals]))
+    # I_j = dx·Σ_{i<j} (w_i + w_{i+1})/2 = dx·(S_j − w_j/2), S = cumsum(w), as w_0 = 0.
+    sums = np.cumsum(full)
+    k, fk, wk = j[:n_integrals], f[:n_integrals], wj[:n_integrals]
+    integrals = dx * (sums[k] - 0.5 * wk + fk * (wk + 0.5 * fk * dw[:n_integrals]))
     return values, integrals
 
 
