@@ -303,8 +303,8 @@ def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.nd
     lo, hi = cfg.eps, cfg.l - cfg.eps
     theta, v = z[:, 0], z[:, 1]
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
-    if not limited and theta.min() > lo and theta.max() < hi:
-        return regime  # the common case: all free
+    if not limited and ((theta - lo) * (hi - theta)).min() > 0.0:
+        return regime  # the common case: all free, strictly inside the walls
     arrays = config_arrays(cfg)
     k, d = arrays.k, arrays.d
     out_lo = (theta < lo) | ((theta == lo) & (v < 0.0))
@@ -370,11 +370,13 @@ def _flagged(cfg: AgentsConfig, end: np.ndarray, regime: np.ndarray) -> np.ndarr
     return bad
 
 
-def _coefficients(field, n: int) -> np.ndarray:
-    """(3, n) F0, F1, F2 from a held F (an array) or its polynomial coefficients (a sequence)."""
+def _coefficients(field, n: int) -> np.ndarray | list[np.ndarray]:
+    """F0, F1, F2 (each (n,)) from a held F (an array) or its polynomial coefficients."""
     coef = [field] if isinstance(field, np.ndarray) and field.ndim == 1 else list(field)
+    if len(coef) == 3:
+        return coef
     out = np.zeros((3, n))
-    for j, c in enumerate(coef[:3]):
+    for j, c in enumerate(coef):
         out[j] = c
     return out
 
@@ -399,15 +401,20 @@ def advance(
     n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9), math.ceil(h * _rate_bound(cfg) - 1e-9))
     delta = h / n_sub
     prop = _propagator(cfg, delta)
-    z = np.empty((n, 5))
-    z[:, 0], z[:, 1] = theta, theta_dot
-    z[:, 2], z[:, 3], z[:, 4] = coef[0], coef[1], 2.0 * coef[2]
+    # z = (θ, θ', F, F', F'') per vehicle, with F'' = 2·F2.
+    z = np.array((theta, theta_dot, coef[0], coef[1], 2.0 * coef[2])).T
     regime = _initial_regimes(cfg, z, hit)
+    limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
+    lo, hi = cfg.eps, cfg.l - cfg.eps
     vehicles: dict[int, _Vehicle] = {}
     for _ in range(n_sub):
         end = np.einsum("nij,nj->ni", prop, z)
-        if regime.any():
+        special = bool(regime.any())
+        if special:
             _regime_ends(cfg, z, end, regime, delta)
+        elif not limited and ((end[:, 0] - lo) * (hi - end[:, 0])).min() > 0.0:
+            z = end  # the common case: every vehicle free and strictly inside the walls
+            continue
         bad = _flagged(cfg, end, regime)
         for i in np.flatnonzero(bad).tolist():
             veh = vehicles.get(i) or vehicles.setdefault(i, _vehicle(cfg, i))
@@ -469,12 +476,11 @@ class AgentsCore:
         """
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
-        y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
         if rates is None:
-            zero = np.zeros_like(y)
-            dy, dwm, dwp = zero, zero, zero
+            y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
+            dy = dwm = dwp = np.zeros_like(y)
         else:
-            dy, dwm, dwp = self._inputs(*rates, rates=True)
+            y, w_minus, w_plus, dy, dwm, dwp = self._inputs(y, w_minus, w_plus, *rates)
         cfg = self.cfg
         if cfg.law not in MOBILE_LAWS:
             self.theta_dot = np.zeros(cfg.n_agents)
@@ -508,14 +514,16 @@ class AgentsCore:
         self.theta_dot = np.asarray(snap["theta_dot"], dtype=float).copy()
         self._wall_reported = {int(i) for i in snap["wall_reported"]}
 
-    def _inputs(self, *arrays: np.ndarray, rates: bool = False) -> tuple[np.ndarray, ...]:
+    def _inputs(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(y, w−, w+[, ẏ, ẇ−, ẇ+]) as float arrays of shape (n,), checked in one pass;
+        InputError names the first input that is not finite (or has the wrong shape)."""
         n = self.cfg.n_agents
         try:
             stack = np.array(arrays, dtype=float)
         except (TypeError, ValueError):
             stack = None
-        if stack is not None and stack.shape == (3, n) and np.isfinite(stack).all():
+        if stack is not None and stack.shape == (len(arrays), n) and np.isfinite(stack).all():
             return tuple(stack)
         # The slow path only names the offending input.
-        keys = ("dy/dt", "dw_minus/dt", "dw_plus/dt") if rates else ("y", "w_minus", "w_plus")
-        return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=True))
+        keys = ("y", "w_minus", "w_plus", "dy/dt", "dw_minus/dt", "dw_plus/dt")
+        return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=False))

@@ -146,4 +146,6 @@ def total_force(
         return np.zeros_like(theta)
     arrays = config_arrays(cfg)
     f = field - arrays.k * theta - arrays.d * theta_dot
-    return np.clip(f, -cfg.f_max, cfg.f_max)
+    if math.isinf(cfg.f_max):
+        return f
+    return np.minimum(np.maximum(f, -cfg.f_max), cfg.f_max)
