@@ -47,6 +47,8 @@ test: fmus lint sysdeps
 
 bench: fmus
 	$(BIN)/python benchmarks/plant_step_cost.py
+	$(BIN)/python benchmarks/agents_step_cost.py
+	$(BIN)/python benchmarks/accuracy_study.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/cosim_vs_direct.py
 	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 
