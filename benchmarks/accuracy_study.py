@@ -142,22 +142,12 @@ def study_case(
         f"{'t':>4} {'‖w‖ converged':>14} {'±':>8} {'‖w‖ default':>12} {'rel error':>10} "
         f"{'':4} {'margin':>6} | {'θ abs errors':>22} {'±':>8} {'':4} {'margin':>6}"
     )
-    worst = [errors(case, default, converged, moving)]
-    for n_c, dt_c, h_c in candidates:
-        worst.append(errors(case, at(n_c, h_c, None if dt_c == h_c else dt_c), converged, moving))
-        print(
-            f"candidate n_cells = {n_c}, dt_max = {dt_c:g}, step = {h_c:g}: worst ‖w‖ rel "
-            f"{worst[-1][0]:.2e}, θ abs {worst[-1][1]:.2e}"
-        )
-    worst_w = worst_t = 0.0
     for c, t in enumerate(TIMES):
         w_err = (default[0, c] - converged[0, c]) / converged[0, c]
         w_unc = spread[0, c] / converged[0, c]
         th_err = [default[r, c] - converged[r, c] for r in range(1, len(names)) if moving[r]]
         th_unc = max([spread[r, c] for r in range(1, len(names)) if moving[r]], default=0.0)
-        worst_w = max(worst_w, abs(w_err))
         th_max = max((abs(e) for e in th_err), default=0.0)
-        worst_t = max(worst_t, th_max)
         th_text = ", ".join(f"{e:+.2e}" for e in th_err) if th_err else "(fixed)"
         print(
             f"{t:4.0f} {converged[0, c]:14.9f} {w_unc:8.1e} {default[0, c]:12.9f} {w_err:+10.2e} "
@@ -166,10 +156,17 @@ def study_case(
             f"{'PASS' if th_max <= TOL_THETA else 'FAIL'} "
             f"{TOL_THETA / max(th_max, 1e-300) if th_err else math.inf:6.1f}"
         )
+    worst = [errors(default, converged, moving)]
+    for n_c, dt_c, h_c in candidates:
+        worst.append(errors(at(n_c, h_c, None if dt_c == h_c else dt_c), converged, moving))
+        print(
+            f"candidate n_cells = {n_c}, dt_max = {dt_c:g}, step = {h_c:g}: worst ‖w‖ rel "
+            f"{worst[-1][0]:.2e}, θ abs {worst[-1][1]:.2e}"
+        )
     return worst
 
 
-def errors(case, values: np.ndarray, converged: np.ndarray, moving: list[bool]):
+def errors(values: np.ndarray, converged: np.ndarray, moving: list[bool]) -> tuple[float, float]:
     """The worst ‖w‖ relative and θ absolute errors of `values` over the times."""
     w = float(np.max(np.abs(values[0] - converged[0]) / converged[0]))
     th = [
