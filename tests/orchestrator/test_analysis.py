@@ -98,7 +98,13 @@ def test_certificate_says_plainly_when_gamma_zero_already_satisfies_it(paper):
 
 def test_analyze_case_writes_the_report_and_figures(paper, tmp_path):
     case = paper.case("mobile")
-    case = dataclasses.replace(case, master=dataclasses.replace(case.master, stop_time=1.0))
+    # The report's structure, not its accuracy: a coarse grid keeps the dense eigenproblems
+    # (one per trajectory point and per map cell, O(n_cells³) each) cheap.
+    case = dataclasses.replace(
+        case,
+        master=dataclasses.replace(case.master, stop_time=1.0),
+        plant={**case.plant, "n_cells": 200},
+    )
     run = run_case(case, "direct", direct_substeps=1)
     report = analyze_case(case, run, tmp_path, grid_points=6)
     on_disk = json.loads((tmp_path / "analysis.json").read_text())
