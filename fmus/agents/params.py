@@ -49,8 +49,10 @@ AGENTS_PARAMETERS: tuple[ParamSpec, ...] = (
         allow_inf=True, doc="force limit",
     ),
     ParamSpec(
-        "dt_max", _D.dt_max, "largest RK4 substep [s], > 0", "s",
-        "the largest internal step dt_max", gt=0.0, doc="largest RK4 substep",
+        "dt_max", _D.dt_max,
+        "largest interval between checks for wall, v_max and f_max events [s], > 0", "s",
+        "the largest interval between event checks dt_max", gt=0.0,
+        doc="largest interval between checks for the wall, v_max and f_max events",
     ),
     ParamSpec(
         "m", _D.m[0], "mass m_{i} [kg], > 0", "kg", "the mass m_i", shape=("n",), gt=0.0,
