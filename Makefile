@@ -28,6 +28,8 @@ figures: demo
 lint: venv
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/dps-cosim docs --check
 
 format: venv
 	$(BIN)/ruff format .

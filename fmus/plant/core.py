@@ -215,6 +215,7 @@ class PlantCore:
             # One check of all four on the way in; this slow path only names the culprit.
             for key, v in zip(("theta", "theta_dot", "u", "du/dt"), raw, strict=True):
                 self._check(key, v)
+        assert ins is not None  # the checks above raise for anything else
         theta, theta_dot = ins[0], ins[1]
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
@@ -315,6 +316,7 @@ class PlantCore:
                 c_end += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
             if d1 is not None:
                 c_end += st.qa * d1
+        assert c_end is not None  # the loop runs at least once
         return c_end
 
     def _delayed(self, td: float, s0: float, s1: float, c_end: np.ndarray | None) -> np.ndarray:
@@ -383,7 +385,11 @@ class PlantCore:
         vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0)
         w_minus, w_plus = vals[:n], vals[n : 2 * n]
         # y = ∫_{θ−ε}^{θ+ε} w_h from the integrals to both edges, or the two-point rule.
-        y = integrals[n:] - integrals[:n] if exact else eps * (w_minus + w_plus)
+        if exact:
+            assert integrals is not None
+            y = integrals[n:] - integrals[:n]
+        else:
+            y = eps * (w_minus + w_plus)
         c = self._buffer.latest
         return PlantOutputs(
             y=y,

@@ -81,7 +81,10 @@ def test_a_sweep_name_that_escapes_is_refused(tmp_path):
     ("extra", "phrases"),
     [
         # The reproducer ran at the old default of 200 cells: 148 GiB.
-        ("plant = { tau = 1e6, n_cells = 200 }", ("the delay history needs 149 GiB", "--max-memory")),
+        (
+            "plant = { tau = 1e6, n_cells = 200 }",
+            ("the delay history needs 149 GiB", "--max-memory"),
+        ),
         ("plant = { dt_max = 1e-12 }", ("internal steps of the plant", "--max-internal-steps")),
         ("agents = { dt_max = 1e-12 }", ("internal steps of the agents", "--max-internal-steps")),
         ("master = { step = 1e-300 }", ("communication steps", "--max-steps")),
