@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
+from fmus.agents.laws import LAWS as GUIDANCE
+from fmus.agents.laws import Law
 from fmus.common.errors import (
     ConfigError,
     require_finite,
@@ -15,21 +18,11 @@ from fmus.common.errors import (
     require_positive,
 )
 
-#: Guidance laws, selected by the parameter `law`.
-LAWS = (
-    "theorem1",
-    "theorem1_as_printed",
-    "corollary1",
-    "corollary1_as_printed",
-    "fixed",
-    "off",
-)
+#: Guidance laws, selected by the parameter `law` (fmus/agents/laws.py defines them).
+LAWS = tuple(GUIDANCE)
 
 #: Laws whose agents move; the others hold θ0.
-MOBILE_LAWS = ("theorem1", "theorem1_as_printed", "corollary1", "corollary1_as_printed")
-
-#: Laws whose feedback is the non-interacting u_i = −r_i y_i.
-NON_INTERACTING_LAWS = ("corollary1", "corollary1_as_printed")
+MOBILE_LAWS = tuple(name for name, law in GUIDANCE.items() if law.moves)
 
 
 def paper_gamma(n: int) -> tuple[tuple[float, ...], ...]:
@@ -127,6 +120,11 @@ class AgentsConfig:
                 "Gamma",
                 f"is not positive definite: its smallest eigenvalue is {lam_min:g} ≤ 0",
             )
+
+    @cached_property
+    def guidance(self) -> Law:
+        """The guidance law named by `law`, chosen once."""
+        return GUIDANCE[self.law]
 
     @property
     def gamma_matrix(self) -> np.ndarray:

@@ -30,10 +30,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fmus.agents.config import MOBILE_LAWS, AgentsConfig
 from fmus.agents.laws import (
     config_arrays,
     feedback,
@@ -42,6 +42,9 @@ from fmus.agents.laws import (
     total_force,
 )
 from fmus.common.errors import InputError, finite_inputs
+
+if TYPE_CHECKING:
+    from fmus.agents.config import AgentsConfig
 
 # Regimes of one vehicle within a step.
 FREE, WALL_LO, WALL_HI, VLIM_POS, VLIM_NEG, FSAT_POS, FSAT_NEG = range(7)
@@ -395,7 +398,7 @@ def advance(
     """
     n = theta.size
     hit = np.zeros(n, dtype=bool)
-    if cfg.law not in MOBILE_LAWS:
+    if not cfg.guidance.moves:
         return theta.copy(), np.zeros_like(theta_dot), hit
     coef = _coefficients(field, n)
     n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9), math.ceil(h * _rate_bound(cfg) - 1e-9))
@@ -446,7 +449,7 @@ class AgentsCore:
         self.theta = np.asarray(cfg.theta0, dtype=float).copy()
         self.theta_dot = (
             np.asarray(cfg.theta_dot0, dtype=float).copy()
-            if cfg.law in MOBILE_LAWS
+            if cfg.guidance.moves
             else np.zeros(cfg.n_agents)
         )
         self._wall_reported: set[int] = set()
@@ -482,7 +485,7 @@ class AgentsCore:
         else:
             y, w_minus, w_plus, dy, dwm, dwp = self._inputs(y, w_minus, w_plus, *rates)
         cfg = self.cfg
-        if cfg.law not in MOBILE_LAWS:
+        if not cfg.guidance.moves:
             self.theta_dot = np.zeros(cfg.n_agents)
             return []
         coef = field_force_coefficients(cfg, self.theta, y, w_minus, w_plus, dy, dwm, dwp)

@@ -1,4 +1,5 @@
-"""Guidance and feedback laws as plain functions of (state, inputs, params).
+"""Guidance and feedback laws as plain functions of (state, inputs, params), chosen once by name
+from `LAWS`.
 
 With w± = w(θ ± ε) and N_i = {j : |θi − θj| < R}:
 
@@ -17,11 +18,14 @@ dV2/dt has the cross term 2p Σ (Γy)_i (w+ − w−) θ_i', which this f_i canc
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from fmus.agents.config import MOBILE_LAWS, NON_INTERACTING_LAWS, AgentsConfig
+if TYPE_CHECKING:
+    from fmus.agents.config import AgentsConfig
 
 
 @dataclass(frozen=True)
@@ -69,19 +73,101 @@ def neighbour_mask(theta: np.ndarray, radius: float) -> np.ndarray:
     return mask
 
 
+Coefficients = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: (cfg, θ, y, w−, w+, ẏ, ẇ−, ẇ+) → (F0, F1, F2); rates None: F0 alone is wanted.
+FieldLaw = Callable[..., Coefficients]
+
+
+@dataclass(frozen=True)
+class Law:
+    """One guidance law: whether the vehicles move, how the feedback is formed, and the field
+    part of the force (None: no force, the vehicles hold θ0)."""
+
+    #: u_i = −Σ_{j∈N_i} r_ij y_j over the network, else the non-interacting u_i = −r_i y_i
+    networked: bool
+    #: the actuators act (False for `off`: u = 0)
+    actuates: bool
+    field: FieldLaw | None
+
+    @property
+    def moves(self) -> bool:
+        """The vehicles move (a field force drives them)."""
+        return self.field is not None
+
+
 def network_sum(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
     """s_i = Σ_{j∈N_i} r_ij y_j (the networked readings; r_i y_i for the non-interacting laws)."""
     arrays = config_arrays(cfg)
-    if cfg.law in NON_INTERACTING_LAWS:
+    if not cfg.guidance.networked:
         return arrays.r * y
     if math.isinf(cfg.R):  # everyone hears everyone: the mask is all ones
         return arrays.gamma @ y
     return (arrays.gamma * neighbour_mask(theta, cfg.R)) @ y
 
 
+def _networked(sign: float) -> FieldLaw:
+    """theorem1 (sign +1): F = −p (w+ − w−) s; as printed (−1): F = −p (w− − w+) s, with s the
+    networked readings; both factors are linear in s, so F is quadratic."""
+
+    def field(
+        cfg: AgentsConfig,
+        theta: np.ndarray,
+        y: np.ndarray,
+        w_minus: np.ndarray,
+        w_plus: np.ndarray,
+        y_rate: np.ndarray | None = None,
+        wm_rate: np.ndarray | None = None,
+        wp_rate: np.ndarray | None = None,
+    ) -> Any:
+        g = w_plus - w_minus if sign > 0 else w_minus - w_plus
+        s0 = network_sum(cfg, theta, y)
+        if y_rate is None or wm_rate is None or wp_rate is None:
+            return -cfg.p * g * s0, None, None
+        dg = wp_rate - wm_rate if sign > 0 else wm_rate - wp_rate
+        s1 = network_sum(cfg, theta, y_rate)
+        return -cfg.p * g * s0, -cfg.p * (g * s1 + dg * s0), -cfg.p * dg * s1
+
+    return field
+
+
+def _corollary(sign: float) -> FieldLaw:
+    """corollary1 (sign +1): F = −p r ε (w+² − w−²); as printed (−1): (w−² − w+²)."""
+
+    def field(
+        cfg: AgentsConfig,
+        theta: np.ndarray,
+        y: np.ndarray,
+        w_minus: np.ndarray,
+        w_plus: np.ndarray,
+        y_rate: np.ndarray | None = None,
+        wm_rate: np.ndarray | None = None,
+        wp_rate: np.ndarray | None = None,
+    ) -> Any:
+        c = -cfg.p * config_arrays(cfg).r * cfg.eps
+        a, b = (w_plus, w_minus) if sign > 0 else (w_minus, w_plus)
+        if y_rate is None or wm_rate is None or wp_rate is None:
+            return c * (a**2 - b**2), None, None
+        da, db = (wp_rate, wm_rate) if sign > 0 else (wm_rate, wp_rate)
+        # c·(a² − b²) with a, b linear in s.
+        return c * (a**2 - b**2), c * (2.0 * (a * da - b * db)), c * (da**2 - db**2)
+
+    return field
+
+
+#: The guidance laws by name: the parameter `law` picks one, once (AgentsConfig.guidance).
+LAWS: dict[str, Law] = {
+    "theorem1": Law(networked=True, actuates=True, field=_networked(+1.0)),
+    "theorem1_as_printed": Law(networked=True, actuates=True, field=_networked(-1.0)),
+    "corollary1": Law(networked=False, actuates=True, field=_corollary(+1.0)),
+    "corollary1_as_printed": Law(networked=False, actuates=True, field=_corollary(-1.0)),
+    "fixed": Law(networked=True, actuates=True, field=None),
+    "off": Law(networked=True, actuates=False, field=None),
+}
+
+
 def feedback(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
     """u = −s, or 0 for the law `off`."""
-    if cfg.law == "off":
+    if not cfg.guidance.actuates:
         return np.zeros_like(y)
     return -network_sum(cfg, theta, y)
 
@@ -90,16 +176,10 @@ def field_force(
     cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray
 ) -> np.ndarray:
     """The part of f that the measured field drives (constant while the inputs are held)."""
-    if cfg.law not in MOBILE_LAWS:
+    law = cfg.guidance.field
+    if law is None:
         return np.zeros_like(y)
-    if cfg.law == "theorem1":
-        return -cfg.p * (w_plus - w_minus) * network_sum(cfg, theta, y)
-    if cfg.law == "theorem1_as_printed":
-        return -cfg.p * (w_minus - w_plus) * network_sum(cfg, theta, y)
-    r = config_arrays(cfg).r
-    if cfg.law == "corollary1":
-        return -cfg.p * r * cfg.eps * (w_plus**2 - w_minus**2)
-    return -cfg.p * r * cfg.eps * (w_minus**2 - w_plus**2)
+    return law(cfg, theta, y, w_minus, w_plus)[0]
 
 
 def field_force_coefficients(
@@ -111,38 +191,25 @@ def field_force_coefficients(
     y_rate: np.ndarray,
     w_minus_rate: np.ndarray,
     w_plus_rate: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> Coefficients:
     """(F0, F1, F2) with F0 + F1·s + F2·s² = field_force(θ, y + ẏs, w− + ẇ−s, w+ + ẇ+s).
 
     With inputs ramped linearly the field part of f is exactly quadratic in s: the networked
     laws multiply two linear factors, the corollary laws square the edge samples. F0 is
     field_force at s = 0, bit for bit. The neighbour sets are those of θ.
     """
-    if cfg.law not in MOBILE_LAWS:
+    law = cfg.guidance.field
+    if law is None:
         zero = np.zeros_like(y)
         return zero, zero, zero
-    if cfg.law in ("theorem1", "theorem1_as_printed"):
-        if cfg.law == "theorem1":
-            g, dg = w_plus - w_minus, w_plus_rate - w_minus_rate
-        else:
-            g, dg = w_minus - w_plus, w_minus_rate - w_plus_rate
-        s0 = network_sum(cfg, theta, y)
-        s1 = network_sum(cfg, theta, y_rate)
-        return -cfg.p * g * s0, -cfg.p * (g * s1 + dg * s0), -cfg.p * dg * s1
-    c = -cfg.p * config_arrays(cfg).r * cfg.eps
-    if cfg.law == "corollary1":
-        a, da, b, db = w_plus, w_plus_rate, w_minus, w_minus_rate
-    else:
-        a, da, b, db = w_minus, w_minus_rate, w_plus, w_plus_rate
-    # c·(a² − b²) with a, b linear in s.
-    return c * (a**2 - b**2), c * (2.0 * (a * da - b * db)), c * (da**2 - db**2)
+    return law(cfg, theta, y, w_minus, w_plus, y_rate, w_minus_rate, w_plus_rate)
 
 
 def total_force(
     cfg: AgentsConfig, field: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray
 ) -> np.ndarray:
     """f = field − k θ − d θ', clipped to ±f_max; zero for the laws that hold θ0."""
-    if cfg.law not in MOBILE_LAWS:
+    if not cfg.guidance.moves:
         return np.zeros_like(theta)
     arrays = config_arrays(cfg)
     f = field - arrays.k * theta - arrays.d * theta_dot
