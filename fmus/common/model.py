@@ -225,6 +225,14 @@ class _Access:
     slots: np.ndarray
     bases: frozenset[str]
     outputs: bool
+    #: the first output and the first parameter in the block (for the refusals), or None
+    first_output: str | None = None
+    first_parameter: str | None = None
+    #: the bases that are inputs, and whether one of them feeds an output through
+    inputs: frozenset[str] = frozenset()
+    feedthrough: bool = False
+    #: choices or choice codes in the block (they set each other)
+    choices: frozenset[str] = frozenset()
 
 
 class Model(ABC):
@@ -268,6 +276,20 @@ class Model(ABC):
         self._access: dict[tuple[int, bytes], _Access] = {}
         #: choice codes set after their names (their errors are reported first)
         self._codes_set_last: set[str] = set()
+        self._vars = {v.name: v for v in self.variables}
+        self._stores: dict[str, Any] = {
+            "Real": self.reals,
+            "Integer": self.ints,
+            "Boolean": self.bools,
+            "String": self.strings,
+        }
+        # The views `block` returns, made once: numbers as views into their store.
+        self._views: dict[str, Any] = {}
+        for var in self.variables:
+            kind, sl = self.layout.blocks[var.name]
+            if kind != "String" and var.shape:
+                shape = tuple(self.sizes[d] for d in var.shape)
+                self._views[var.name] = self._stores[kind][sl].reshape(shape)
         self._set_defaults()
 
     # -- values ---------------------------------------------------------------------------------
@@ -284,15 +306,16 @@ class Model(ABC):
                 self.reals[block] = var.start(self.sizes) if callable(var.start) else var.start
 
     def _store(self, kind: str) -> Any:
-        return {"Real": self.reals, "Integer": self.ints, "Boolean": self.bools}.get(
-            kind, self.strings
-        )
+        return self._stores[kind]
 
     def block(self, base: str) -> Any:
         """The values of variable `base`: a view into the store for numbers (shape as declared),
         a list for strings, a Python scalar for scalars."""
+        view = self._views.get(base)
+        if view is not None:
+            return view
         kind, sl = self.layout.blocks[base]
-        var = self.layout.var(base)
+        var = self._vars[base]
         if kind == "String":
             values = self.strings[sl]
             return values[0] if not var.shape else values
@@ -348,26 +371,45 @@ class Model(ABC):
                 e.name, f"is a {e.var.type} variable, not {TYPES[type_index]} ({call})"
             )
         slots = layout.vr_slot[arr]
-        bases = frozenset(layout.elements[int(v)].var.name for v in arr)
-        outputs = bool((layout.vr_causality[arr] == _OUTPUT).any())
-        hit = _Access(slots, bases, outputs)
+        elements = [layout.elements[int(v)] for v in arr]
+        bases = frozenset(e.var.name for e in elements)
+        causes = layout.vr_causality[arr]
+        outs = [e.name for e in elements if e.var.causality == "output"]
+        pars = [e.name for e in elements if e.var.causality == "parameter"]
+        inputs = frozenset(e.var.name for e in elements if e.var.causality == "input")
+        choices = frozenset(
+            b
+            for b in bases
+            if (self._vars[b].spec is not None and self._vars[b].spec.choices)  # type: ignore[union-attr]
+            or (b.endswith(CODE_SUFFIX) and b[: -len(CODE_SUFFIX)] in self._vars)
+        )
+        hit = _Access(
+            slots,
+            bases,
+            bool((causes == _OUTPUT).any()),
+            outs[0] if outs else None,
+            pars[0] if pars else None,
+            inputs,
+            bool(inputs & self.feedthrough),
+            choices,
+        )
         if len(self._access) < 256:
             self._access[key] = hit
         return hit
 
-    def _check_settable(self, access: _Access, vrs: Any, call: str) -> None:
-        causes = self.layout.vr_causality[np.asarray(vrs, dtype=np.int64)]
-        if (causes == _OUTPUT).any():
-            e = self.layout.elements[int(np.asarray(vrs)[causes == _OUTPUT][0])]
-            raise InputError(e.name, f"is an output and cannot be set ({call})")
-        if self.initialized and (causes == _PARAM).any():
-            e = self.layout.elements[int(np.asarray(vrs)[causes == _PARAM][0])]
-            raise ConfigError(e.name, "is a fixed parameter and cannot change after initialisation")
+    def _check_settable(self, access: _Access, call: str) -> None:
+        if access.first_output is not None:
+            raise InputError(access.first_output, f"is an output and cannot be set ({call})")
+        if self.initialized and access.first_parameter is not None:
+            raise ConfigError(
+                access.first_parameter,
+                "is a fixed parameter and cannot change after initialisation",
+            )
 
     def _sync_choices(self, bases: frozenset[str]) -> None:
         """A choice and its code always read the same: the one just set sets the other."""
         for base in bases:
-            var = self.layout.var(base)
+            var = self._vars[base]
             if var.spec is None:
                 continue
             if var.spec.choices:
@@ -379,7 +421,7 @@ class Model(ABC):
                 else:  # refused at initialisation, by the choice's own check
                     self.ints[self.layout.blocks[code][1]] = 0
             elif base.endswith(CODE_SUFFIX) and base[: -len(CODE_SUFFIX)] in self.layout.blocks:
-                choice = self.layout.var(base[: -len(CODE_SUFFIX)]).spec
+                choice = self._vars[base[: -len(CODE_SUFFIX)]].spec
                 assert choice is not None
                 self._codes_set_last.add(base)
                 k = int(self.block(base))
@@ -388,32 +430,27 @@ class Model(ABC):
                 # initialisation, and the choice then reads "" (no name for it).
                 self.strings[slot] = choice.choices[k - 1] if 1 <= k <= len(choice.choices) else ""
 
-    def _after_set(self, access: _Access, vrs: Any) -> None:
-        self._sync_choices(access.bases)
-        causes = self.layout.vr_causality[np.asarray(vrs, dtype=np.int64)]
-        if (causes == _PARAM).any():
+    def _after_set(self, access: _Access) -> None:
+        if access.choices:
+            self._sync_choices(access.choices)
+        if access.first_parameter is not None:
             self.core = None
             self._fresh = False
-        inputs = access.bases & self._input_bases
-        if inputs:
-            self.inputs_changed(inputs)
-            if inputs & self.feedthrough:
+        if access.inputs:
+            self.inputs_changed(access.inputs)
+            if access.feedthrough:
                 self._fresh = False
 
-    @property
-    def _input_bases(self) -> frozenset[str]:
-        return frozenset(v.name for v in self.variables if v.causality == "input")
-
     def _set(self, vrs: Any, values: Any, type_index: int) -> None:
-        call = f"fmi2Set{TYPES[type_index]}"
+        call = _SET_CALLS[type_index]
         access = self._resolve(vrs, type_index, call)
-        self._check_settable(access, vrs, call)
+        self._check_settable(access, call)
         if type_index == _STR:
             for slot, v in zip(access.slots, values, strict=True):
                 self.strings[int(slot)] = str(v)
         else:
             self._store(TYPES[type_index])[access.slots] = values
-        self._after_set(access, vrs)
+        self._after_set(access)
 
     def get_real(self, vrs: Any) -> np.ndarray:
         """Real values at the value references `vrs` (outputs refreshed first if stale)."""
@@ -492,8 +529,9 @@ class Model(ABC):
     def refresh(self) -> None:
         """Compute the outputs from the core and the inputs into the store."""
         self.ensure_core()
+        blocks = self.layout.blocks
         for base, values in self.compute_outputs().items():
-            self.reals[self.layout.blocks[base][1]] = np.ravel(values)
+            self.reals[blocks[base][1]] = values
         self._fresh = True
 
     def step(self, t: float, h: float) -> None:
@@ -578,3 +616,4 @@ class Model(ABC):
 
 
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}
+_SET_CALLS = tuple(f"fmi2Set{t}" for t in TYPES)
