@@ -5,6 +5,7 @@ Size: n agents, fixed at build time.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.agents.core import AgentsCore
@@ -68,6 +69,9 @@ class AgentsModel(Model):
     def compute_outputs(self) -> Mapping[str, Any]:
         out = self.ensure_core().outputs(*self._inputs())
         return {"theta": out.theta, "theta_dot": out.theta_dot, "u": out.u, "f": out.f}
+
+    def internal_steps(self, h: float) -> int:
+        return max(1, math.ceil(h / float(self.block("dt_max")) - 1e-9))
 
     def advance(self, t: float, h: float) -> None:
         blocks = self.layout.blocks

@@ -55,6 +55,12 @@ AGENTS_PARAMETERS: tuple[ParamSpec, ...] = (
         doc="largest interval between checks for the wall, v_max and f_max events",
     ),
     ParamSpec(
+        "max_internal_steps", 100_000,
+        "refuse a communication step of more event-check intervals (about a second)",
+        meaning="the limit of internal steps per communication step", ge=1, le=2**31 - 1,
+        doc="a step h needing more than this many intervals ⌈h/dt_max⌉ is refused (fmi2Error)",
+    ),
+    ParamSpec(
         "m", _D.m[0], "mass m_{i} [kg], > 0", "kg", "the mass m_i", shape=("n",), gt=0.0,
         doc="mass m_i",
     ),
@@ -93,4 +99,5 @@ def agents_config(q: Mapping[str, Any], n: int) -> AgentsConfig:
     """The AgentsConfig of a full parameter mapping (FMI names) for n agents; every element is
     checked against its spec first. The one place an AgentsConfig is built."""
     v = structured(q, AGENTS_PARAMETERS, {"n": n})
+    del v["max_internal_steps"]  # a guard of the FMU's calls, not a property of the vehicles
     return AgentsConfig(n_agents=n, gamma=v.pop("Gamma"), **v)

@@ -15,6 +15,7 @@ It imports numpy and the standard library only.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -213,6 +214,13 @@ class Layout:
                 out.extend(names.elements(var.name, tuple(self.sizes[s] for s in var.shape)))
         return tuple(sorted(out, key=lambda n: self.by_name[n].vr))
 
+    def initial_dependencies(self, element: Element) -> tuple[str, ...]:
+        """What an output depends on in initialisation: its direct input dependencies and the
+        model's parameters (all of them: a superset, never fewer than the true ones)."""
+        params = [e.name for e in self.elements if e.var.causality == "parameter"]
+        both = {*self.dependencies(element), *params}
+        return tuple(sorted(both, key=lambda n: self.by_name[n].vr))
+
 
 _REAL, _INT, _BOOL, _STR = range(4)
 _PARAM, _INPUT, _OUTPUT, _LOCAL = range(4)
@@ -268,6 +276,8 @@ class Model(ABC):
             if var.causality == "input" and var.derivative:
                 self._accepts_rate[self.layout.blocks[var.name][1]] = True
         self.start_time = 0.0
+        #: the time the last step ended (the next one starts there)
+        self.time = 0.0
         self.initialized = False
         self.core: Any = None
         #: messages for the host at warning level, drained by the adapter after each call
@@ -290,6 +300,16 @@ class Model(ABC):
             if kind != "String" and var.shape:
                 shape = tuple(self.sizes[d] for d in var.shape)
                 self._views[var.name] = self._stores[kind][sl].reshape(shape)
+        outs = [
+            e for e in self.layout.elements if e.var.causality == "output" and e.var.type == "Real"
+        ]
+        ins = [
+            e for e in self.layout.elements if e.var.causality == "input" and e.var.type == "Real"
+        ]
+        self._output_slots = np.array([e.slot for e in outs], dtype=np.int64)
+        self._output_names = [e.name for e in outs]
+        self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
+        self._input_names = [e.name for e in ins]
         self._set_defaults()
 
     # -- values ---------------------------------------------------------------------------------
@@ -524,25 +544,76 @@ class Model(ABC):
         self._fresh = False
         self.ensure_core()
         self.refresh()
+        self.time = self.start_time
         self.initialized = True
 
     def refresh(self) -> None:
-        """Compute the outputs from the core and the inputs into the store."""
+        """Compute the outputs from the core and the inputs into the store; InputError naming
+        the input that made one of them non-finite (an overflow)."""
         self.ensure_core()
         blocks = self.layout.blocks
-        for base, values in self.compute_outputs().items():
-            self.reals[blocks[base][1]] = values
+        # An overflow is detected and reported below, not printed by numpy.
+        with np.errstate(over="ignore", invalid="ignore"):
+            for base, values in self.compute_outputs().items():
+                self.reals[blocks[base][1]] = values
+        if not np.isfinite(self.reals[self._output_slots]).all():
+            self._fresh = False
+            raise self._overflow()
         self._fresh = True
+
+    def _overflow(self) -> InputError:
+        """The error for outputs that became non-finite: it names the first such output and the
+        input (or input derivative) of the largest magnitude, which drove it there."""
+        outs = self.reals[self._output_slots]
+        bad = self._output_names[int(np.flatnonzero(~np.isfinite(outs))[0])]
+        values = np.concatenate([self.reals[self._input_slots], self.rates[self._input_slots]])
+        if not values.size:
+            return InputError(bad, "became non-finite")
+        names = [*self._input_names, *(f"d{n}/dt" for n in self._input_names)]
+        k = int(np.argmax(np.abs(values)))
+        return InputError(
+            names[k],
+            f"= {values[k]:g} made {bad} non-finite at t = {self.time:g} s (a finite input that "
+            "overflows the model)",
+        )
+
+    def internal_steps(self, h: float) -> int:
+        """How many internal steps a communication step h takes (the limit applies to it)."""
+        return 1
+
+    def _check_step(self, t: float, h: float) -> None:
+        if not (math.isfinite(h) and h > 0.0):
+            raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
+        if not math.isfinite(t) or abs(t - self.time) > 1e-9 * max(1.0, abs(t)):
+            raise InputError(
+                "currentCommunicationPoint",
+                f"= {t!r} does not continue from the model's time {self.time!r}: each step "
+                "starts where the last one ended",
+            )
+        if "max_internal_steps" in self._vars:
+            limit = int(self.block("max_internal_steps"))
+            m = self.internal_steps(h)
+            if m > limit:
+                dt_max = float(self.block("dt_max"))
+                raise InputError(
+                    "communicationStepSize",
+                    f"= {h:g} s needs {m} internal steps of at most dt_max = {dt_max:g} s, more "
+                    f"than max_internal_steps = {limit}: take smaller steps or raise the limit",
+                )
 
     def step(self, t: float, h: float) -> None:
         """fmi2DoStep from t to t + h; the input derivatives are used and then cleared."""
         if not self.initialized:
             raise InputError("fmi2DoStep", "called before fmi2ExitInitializationMode")
+        t, h = float(t), float(h)
+        self._check_step(t, h)
         try:
-            self.advance(float(t), float(h))
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.advance(t, h)
+            self.time = t + h
+            self.refresh()  # an output that overflowed ends the step with an error
         finally:
             self.rates[:] = 0.0  # FMI: input derivatives hold for one step
-            self._fresh = False
 
     # -- FMU state ------------------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
@@ -552,6 +623,7 @@ class Model(ABC):
             "meta": {
                 "strings": list(self.strings),
                 "start_time": self.start_time,
+                "time": self.time,
                 "initialized": self.initialized,
                 "has_core": self.core is not None,
                 **self.extra_state(),
@@ -577,6 +649,7 @@ class Model(ABC):
         self.rates[:] = arrays["rates"]
         self.strings[:] = [str(s) for s in meta["strings"]]
         self.start_time = float(meta["start_time"])
+        self.time = float(meta["time"])
         self.initialized = bool(meta["initialized"])
         self.core = None
         if meta["has_core"]:

@@ -139,7 +139,19 @@ class TableSlave(Fmi2Slave):
             if deps:
                 attrib["dependenciesKind"] = " ".join("dependent" for _ in deps.split())
             SubElement(outputs, "Unknown", attrib)
-            SubElement(initial, "Unknown", {"index": str(e.vr + 1)})
+            # Initial unknowns list their true dependencies: with none listed, a tool must
+            # assume each depends on every input and finds algebraic loops across the FMUs.
+            known = layout.initial_dependencies(e)
+            SubElement(
+                initial,
+                "Unknown",
+                {
+                    "index": str(e.vr + 1),
+                    "dependencies": " ".join(str(layout.by_name[d].vr + 1) for d in known),
+                    # "dependent": a general dependency (the only kind that is always right).
+                    "dependenciesKind": " ".join("dependent" for _ in known),
+                },
+            )
         if len(initial):
             structure.append(initial)
         return root

@@ -5,10 +5,13 @@ Sizes: n agents (boxes) and K profile points, fixed at build time.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from fmus.common.errors import ConfigError
 from fmus.common.model import INTERNAL, Dep, Model, Var, params
 from fmus.common.paper import paper_positions
+from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
 
@@ -76,7 +79,22 @@ class PlantModel(Model):
     # -- parameters → validated config → core --------------------------------------------------
     def make_core(self) -> PlantCore:
         config = plant_config(self.parameters(), self.sizes["n"], self.sizes["K"], self.resources)
+        self._check_history(config.history_nbytes, config, config.dt_max)
         return PlantCore(config, self.start_time)
+
+    def _check_history(self, need: float, config: PlantConfig, dt: float) -> None:
+        """ConfigError when the delay history would need more than max_history_mib."""
+        limit = float(self.block("max_history_mib"))
+        if need > limit * 2**20:
+            raise ConfigError(
+                "max_history_mib",
+                f"the delay history would need {need / 2**20:.4g} MiB (n_cells = "
+                f"{config.n_cells}, τ_max = {config.delay.tau_max:g} s, internal step "
+                f"{dt:g} s), more than max_history_mib = {limit:g}",
+            )
+
+    def internal_steps(self, h: float) -> int:
+        return max(1, math.ceil(h / float(self.block("dt_max")) - 1e-9))
 
     def core_built(self) -> None:
         self._positions_stale = True
@@ -101,6 +119,11 @@ class PlantModel(Model):
         }
 
     def advance(self, t: float, h: float) -> None:
+        # A step shorter than dt_max refines the history's rows: within the limit too.
+        cfg = self.core.cfg
+        dt = h / self.internal_steps(h)
+        if dt < cfg.dt_max:
+            self._check_history(history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt), cfg, dt)
         u_rate = self.rates[self.layout.blocks["u"][1]]
         self.warnings.extend(
             self.core.step(

@@ -119,6 +119,18 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         choices=SENSOR_MODELS,
         doc="sensor model: the exact box integral or the paper's two-point rule",
     ),
+    ParamSpec(
+        "max_internal_steps", 10_000,
+        "refuse a communication step of more internal steps (about a second at the defaults)",
+        meaning="the limit of internal steps per communication step", ge=1, le=2**31 - 1,
+        doc="a step h needing more than this many internal steps ⌈h/dt_max⌉ is refused (fmi2Error)",
+    ),
+    ParamSpec(
+        "max_history_mib", 2048.0,
+        "refuse a delay history (n_cells, tau, dt_max) needing more memory [MiB]", "",
+        meaning="the limit of the delay history's memory", gt=0.0,
+        doc="a τ, dt_max or step whose delay history would need more MiB is refused (fmi2Error)",
+    ),
 )  # fmt: skip
 
 

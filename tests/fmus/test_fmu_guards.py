@@ -1,0 +1,141 @@
+"""Both built FMUs refuse, with fmi2Error and a message naming the thing and its bound: steps of
+unbounded work, histories too large for memory, outputs an input made non-finite, communication
+points that do not follow each other, parameters outside their own bounds whether used or not;
+and they declare the true dependencies of their initial unknowns."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+import zipfile
+
+import pytest
+from fmpy.validation import validate_fmu
+from fmu_helpers import start, step
+
+from orchestrator.fmu.slave import FmuError
+
+SENSED = {"y[1]": 0.04, "y[2]": 0.001, "w_minus[1]": 0.6, "w_plus[1]": 0.5}
+
+
+@pytest.fixture(params=["plant", "agents"])
+def fmu_path(request, plant_fmu, agents_fmu):
+    return plant_fmu if request.param == "plant" else agents_fmu
+
+
+def refused(err: pytest.ExceptionInfo, *phrases: str) -> str:
+    text = " ".join(err.value.messages)
+    assert err.value.status == 3, err.value
+    for phrase in phrases:
+        assert phrase in text, text
+    return text
+
+
+def test_a_step_of_unbounded_work_is_refused_naming_h_dt_max_and_the_limit(fmu_path):
+    fmu = start(fmu_path)
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 1e6))
+    refused(err, "communicationStepSize", "1e+06", "dt_max = 0.01", "max_internal_steps")
+    fmu.free()
+
+
+def test_a_limit_raised_on_purpose_allows_the_longer_step(agents_fmu):
+    fmu = start(agents_fmu, {"max_internal_steps": 1000})
+    fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 5.0))  # 500 intervals of 0.01 s
+    fmu.free()
+
+
+@pytest.mark.parametrize(
+    ("params", "phrase"), [({"tau": 1e6}, "9.155e+05 MiB"), ({"dt_max": 1e-12}, "MiB")]
+)
+def test_a_history_too_large_is_refused_at_initialisation_with_its_size(plant_fmu, params, phrase):
+    with pytest.raises(FmuError) as err:
+        start(plant_fmu, params)
+    refused(err, "max_history_mib", "delay history would need", phrase)
+
+
+@pytest.mark.parametrize(
+    ("fmu_name", "inputs", "culprit"),
+    [
+        ("plant", {"u[1]": 1e308}, "u[1]: = 1e+308 made"),
+        ("agents", {**SENSED, "y[1]": 1e308}, "y[1]: = 1e+308 made"),
+    ],
+)
+def test_an_input_that_makes_an_output_non_finite_is_named(
+    plant_fmu, agents_fmu, fmu_name, inputs, culprit
+):
+    path = plant_fmu if fmu_name == "plant" else agents_fmu
+    fmu = start(path)
+    fmu.set(inputs)  # a finite value is accepted; the step it overflows is refused
+    with pytest.raises(FmuError) as err:
+        step(fmu, 0, 0.01)
+    refused(err, culprit, "non-finite")
+    fmu.free()
+
+
+def test_large_finite_inputs_that_do_not_overflow_stay_accepted(plant_fmu, agents_fmu):
+    plant = start(plant_fmu)
+    plant.set({"u[1]": 1e6})
+    step(plant, 0, 0.01)
+    assert all(math.isfinite(v) for v in plant.get(["w_norm", "y[1]"]))
+    plant.free()
+    agents = start(agents_fmu, inputs={**SENSED, "y[1]": 1e3})
+    step(agents, 0, 0.01)
+    assert all(math.isfinite(v) for v in agents.get(["theta[1]", "u[1]"]))
+    agents.free()
+
+
+@pytest.mark.parametrize("t", [math.nan, math.inf, -0.01, 0.02])
+def test_the_agents_refuse_a_communication_point_that_does_not_follow(agents_fmu, t):
+    fmu = start(agents_fmu, inputs=SENSED)
+    step(fmu, 0, 0.01)  # now at t = 0.01: nan, inf, going back and a gap are refused
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(t, 0.01))
+    refused(err, "currentCommunicationPoint", "does not continue")
+    fmu.free()
+
+
+@pytest.mark.parametrize(
+    ("params", "key"),
+    [
+        ({"history_amp": math.inf}, "history_amp"),
+        ({"tau_amp": math.inf}, "tau_amp"),
+        ({"tau_table": "0:1, x"}, "tau_table"),
+    ],
+)
+def test_a_parameter_the_active_options_do_not_use_is_still_checked(plant_fmu, params, key):
+    with pytest.raises(FmuError) as err:
+        start(plant_fmu, params)  # the history is 'paper' and the delay 'constant'
+    refused(err, f"{key}:")
+
+
+def test_initial_unknowns_declare_their_true_dependencies(fmu_path):
+    assert validate_fmu(str(fmu_path)) == []
+    with zipfile.ZipFile(fmu_path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    name = {k + 1: v.get("name") for k, v in enumerate(variables)}
+    causality = {v.get("name"): v.get("causality") for v in variables}
+    structure = root.find("ModelStructure")
+    outputs = {name[int(u.get("index"))]: u for u in structure.find("Outputs")}
+    initial = {name[int(u.get("index"))]: u for u in structure.find("InitialUnknowns")}
+    assert set(initial) == set(outputs)
+    for out, unknown in initial.items():
+        deps = [name[int(d)] for d in unknown.get("dependencies").split()]
+        inputs = [d for d in deps if causality[d] == "input"]
+        # The same inputs as the output's direct feedthrough: no loop through y → u → y.
+        assert inputs == [name[int(d)] for d in outputs[out].get("dependencies").split()], out
+        assert {d for d in deps if causality[d] != "input"} == {
+            n for n, c in causality.items() if c == "parameter"
+        }
+    if "theta[1]" in initial and causality["theta[1]"] == "output":  # the agents
+        assert [
+            d
+            for d in initial["u[1]"].get("dependencies").split()
+            if causality[name[int(d)]] == "input"
+        ]
+        assert not [
+            d
+            for d in initial["theta[1]"].get("dependencies").split()
+            if causality[name[int(d)]] == "input"
+        ]
