@@ -460,8 +460,10 @@ def export(
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
     tables: TableDirs = None,
 ) -> None:
-    """Export a case for other tools: <case>.ssp (SSP 1.0) and OspSystemStructure.xml (libcosim),
-    into --out (default results/<scenario>/export/<case>)."""
+    """Export a case for other tools, into --out (default results/<scenario>/export/<case>):
+    <case>.ssp (SSP 1.0, the system's outputs connected), <case>.flat.ssp (outputs left
+    unconnected: libcosim and ecos), OspSystemStructure.xml, and FMUs whose defaults are the
+    case (for tools that drop an SSP's parameters)."""
     from orchestrator.config.scenario import load_scenario
     from orchestrator.export.systems import export_case
     from orchestrator.run.runner import fmus_for
@@ -473,14 +475,18 @@ def export(
     written = export_case(c, paths, out_dir)
     m = c.master
     console.print(f"SSP: {escape(str(written.ssp))}", highlight=False)
-    console.print(f"OSP: {escape(str(written.osp))} (with both FMUs beside it)", highlight=False)
+    console.print(f"SSP for libcosim and ecos: {escape(str(written.flat_ssp))}", highlight=False)
+    console.print(
+        f"OSP: {escape(str(written.osp))} (with the case's FMUs beside it)", highlight=False
+    )
     # ecos steps while t + h <= stop with t summed in floating point: give it half a step more.
     console.print(
         escape(
-            f"ecos: ecos simulate --path {written.ssp} --stepSize {m.step!r} "
+            f"ecos: ecos simulate --path {written.flat_ssp} --stepSize {m.step!r} "
             f"--stopTime {m.stop_time + m.step / 2!r} --parameterSet {c.name}"
         ),
         highlight=False,
+        soft_wrap=True,  # a command to copy: never broken across lines
     )
 
 

@@ -15,9 +15,11 @@ It imports numpy and the standard library only.
 
 from __future__ import annotations
 
+import json
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -28,11 +30,14 @@ from fmus.common.params import CODE_SUFFIX, code_spec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Mapping, Sequence
-    from pathlib import Path
 
     from fmus.common.params import ParamSpec
 
 TYPES = ("Real", "Integer", "Boolean", "String")
+
+#: An FMU exported for one case carries its parameters here (resources/): they are that FMU's
+#: defaults, so a tool that sets no parameter still runs the case.
+PARAMETERS_FILE = "dps_parameters.json"
 CAUSALITIES = ("parameter", "input", "output", "local")
 
 
@@ -311,6 +316,7 @@ class Model(ABC):
         self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
         self._input_names = [e.name for e in ins]
         self._set_defaults()
+        self._case_defaults()
 
     # -- values ---------------------------------------------------------------------------------
     def _set_defaults(self) -> None:
@@ -324,6 +330,18 @@ class Model(ABC):
                 )
             elif var.causality == "input":
                 self.reals[block] = var.start(self.sizes) if callable(var.start) else var.start
+
+    def _case_defaults(self) -> None:
+        """Take the defaults of an FMU exported for one case (PARAMETERS_FILE in resources)."""
+        path = None if self.resources is None else Path(self.resources) / PARAMETERS_FILE
+        if path is None or not path.is_file():
+            return
+        try:
+            document = json.loads(path.read_text(encoding="utf-8"))
+            values = dict(document["parameters"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(PARAMETERS_FILE, f"cannot be read: {exc}") from None
+        self.set_parameters(values)
 
     def _store(self, kind: str) -> Any:
         return self._stores[kind]

@@ -27,8 +27,8 @@ the OSP file and as the largest double in the SSD, which libcosim's SSP parser c
 
 from __future__ import annotations
 
+import json
 import math
-import shutil
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -38,9 +38,13 @@ from xml.etree import ElementTree as ET
 
 from fmpy import read_model_description
 
+from fmus.common import names
+from fmus.common.model import PARAMETERS_FILE
+from fmus.common.params import CODE_SUFFIX
+from orchestrator.config.scenario import SPECS
 from orchestrator.errors import UsageError
 from orchestrator.files import atomic_path
-from orchestrator.run.coupling import CONNECTIONS
+from orchestrator.run.coupling import CONNECTIONS, SYSTEM_OUTPUTS
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -75,6 +79,8 @@ class Export:
     """What `export_case` wrote."""
 
     ssp: Path
+    #: the same system with its outputs unconnected, for libcosim and ecos
+    flat_ssp: Path
     osp: Path
     fmus: dict[str, Path]
 
@@ -124,8 +130,16 @@ def fmu_variables(fmu: Path) -> dict[str, Variable]:
 
 
 def case_parameters(case: Case) -> dict[str, Mapping[str, Any]]:
-    """The parameter values of each component, as the FMI engine sets them."""
-    return {c: case.parameters(c) for c in COMPONENTS}
+    """The parameter values of each component, as the FMI engine sets them, with every choice
+    also as its Integer code (law and law_code, …: tools that drop Strings apply the code)."""
+    out: dict[str, Mapping[str, Any]] = {}
+    for c in COMPONENTS:
+        params = dict(case.parameters(c))
+        for spec in SPECS[c].values():
+            if spec.choices:
+                params[spec.name + CODE_SUFFIX] = spec.choices.index(params[spec.name]) + 1
+        out[c] = params
+    return out
 
 
 def typed_parameters(
@@ -171,14 +185,30 @@ def _xml_bytes(root: ET.Element) -> bytes:
     return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
 
 
+def system_outputs(n_agents: int) -> list[tuple[str, str]]:
+    """The system's own outputs, per element: (component, connector), named as the connector."""
+    return [
+        (comp, name)
+        for comp, base in SYSTEM_OUTPUTS
+        for name in ((base,) if base == "w_norm" else names.indexed(base, n_agents))
+    ]
+
+
 def ssd_document(
     case: Case,
     variables: dict[str, dict[str, Variable]],
     sources: dict[str, str],
     *,
     system_name: str,
+    connect_outputs: bool = True,
 ) -> bytes:
-    """SystemStructure.ssd (SSP 1.0) of the case; `sources` are the FMUs' paths in the archive."""
+    """SystemStructure.ssd (SSP 1.0) of the case; `sources` are the FMUs' paths in the archive.
+
+    The system declares its own outputs (‖w‖; θ, u, y per agent); with `connect_outputs` they
+    are connected from the components as SSP 1.0 writes it (a Connection with no endElement),
+    which containers and SSP tools that record system outputs need. libcosim and ecos refuse
+    any connection that does not join two components, so their variant leaves them unconnected.
+    """
     m = case.master
     params = typed_parameters(case, variables, finite=True)
     root = ET.Element(
@@ -186,6 +216,11 @@ def ssd_document(
     )
     about = {"description": case.description} if case.description else {}
     system = _sub(root, SSD, "System", name=system_name, **about)
+    outs = system_outputs(m.n_agents)
+    sys_connectors = _sub(system, SSD, "Connectors")
+    for owner, name in outs:
+        conn = _sub(sys_connectors, SSD, "Connector", name=name, kind="output")
+        _sub(conn, SSC, variables[owner][name].type)
     elements = _sub(system, SSD, "Elements")
     for component in COMPONENTS:
         comp = _sub(
@@ -224,6 +259,11 @@ def ssd_document(
             endElement=dst,
             endConnector=dv,
         )
+    if connect_outputs:
+        for owner, name in outs:
+            _sub(
+                conns, SSD, "Connection", startElement=owner, startConnector=name, endConnector=name
+            )
     # OMSimulator: the fixed-step master of a weakly coupled (co-simulation) system.
     annotations = _sub(system, SSD, "Annotations")
     oms = _sub(annotations, SSC, "Annotation", type="org.openmodelica")
@@ -273,23 +313,38 @@ def osp_document(
     return _xml_bytes(root)
 
 
-def with_files(fmu: Path, files: Mapping[str, Path], target: Path) -> None:
-    """Write `fmu` to `target` with each source added as resources/<name> (a plain copy when
-    there are none)."""
-    if not files:
-        shutil.copyfile(fmu, target)
-        return
-    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
-        added = {f"resources/{name}" for name in files}
-        for info in src.infolist():
-            if info.filename not in added:
-                dst.writestr(info, src.read(info))
-        for name, source in files.items():
-            dst.write(source, f"resources/{name}")
+def case_fmu(fmu: Path, case: Case, component: str, target: Path) -> None:
+    """Write a copy of `fmu` that runs `case` as itself with no parameter set: its defaults are
+    the case's (resources/dps_parameters.json, which the model reads, and the start values of
+    its modelDescription), and the case's tables are in its resources."""
+    params = case_parameters(case)[component]
+    with zipfile.ZipFile(fmu) as src:
+        md = ET.fromstring(src.read("modelDescription.xml"))
+        for sv in md.iter("ScalarVariable"):
+            name = sv.get("name", "")
+            if name in params:
+                typed = sv[0]
+                typed.set("start", fmi_value(params[name], typed.tag))
+        ET.indent(md, space="  ")
+        description = ET.tostring(md, encoding="utf-8", xml_declaration=True)
+        files = case.files(component)
+        added = {"modelDescription.xml", f"resources/{PARAMETERS_FILE}"}
+        added |= {f"resources/{name}" for name in files}
+        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+            for info in src.infolist():
+                if info.filename not in added:
+                    dst.writestr(info, src.read(info))
+            dst.writestr("modelDescription.xml", description)
+            document = {"case": case.name, "parameters": params}
+            dst.writestr(f"resources/{PARAMETERS_FILE}", json.dumps(document, indent=1))
+            for name, source in files.items():
+                dst.write(source, f"resources/{name}")
 
 
 def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
-    """Write `<case>.ssp`, `OspSystemStructure.xml` and copies of both FMUs into out_dir."""
+    """Write into out_dir `<case>.ssp` (SSP 1.0, the system's outputs connected),
+    `<case>.flat.ssp` (the same, outputs unconnected: libcosim, ecos), `OspSystemStructure.xml`
+    and the two FMUs as the case needs them (`case_fmu`), which the archives carry too."""
     out_dir = Path(out_dir)
     variables = {c: fmu_variables(fmus[c]) for c in COMPONENTS}
     for component in COMPONENTS:
@@ -301,22 +356,28 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
             )
     names = {c: Path(fmus[c]).name for c in COMPONENTS}
     in_archive = {c: f"resources/{names[c]}" for c in COMPONENTS}
-    ssd = ssd_document(case, variables, in_archive, system_name=case.name)
     osp = osp_document(case, variables, names)
 
-    # The FMUs as the case needs them: with its tables inside their resources.
     copies = {}
     for c in COMPONENTS:
         copies[c] = out_dir / names[c]
         with atomic_path(copies[c]) as tmp:
-            with_files(fmus[c], case.files(c), tmp)
-    ssp_path = out_dir / f"{case.name}.ssp"
-    with atomic_path(ssp_path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("SystemStructure.ssd", ssd)
-        for c in COMPONENTS:
-            # FMUs are zips already: store them as they are.
-            zf.write(copies[c], in_archive[c], compress_type=zipfile.ZIP_STORED)
+            case_fmu(fmus[c], case, c, tmp)
+    archives = {}
+    for suffix, connect in ((".ssp", True), (".flat.ssp", False)):
+        ssd = ssd_document(
+            case, variables, in_archive, system_name=case.name, connect_outputs=connect
+        )
+        archives[suffix] = out_dir / f"{case.name}{suffix}"
+        with (
+            atomic_path(archives[suffix]) as tmp,
+            zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf,
+        ):
+            zf.writestr("SystemStructure.ssd", ssd)
+            for c in COMPONENTS:
+                # FMUs are zips already: store them as they are.
+                zf.write(copies[c], in_archive[c], compress_type=zipfile.ZIP_STORED)
     osp_path = out_dir / OSP_FILE
     with atomic_path(osp_path) as tmp:
         tmp.write_bytes(osp)
-    return Export(ssp=ssp_path, osp=osp_path, fmus=copies)
+    return Export(ssp=archives[".ssp"], flat_ssp=archives[".flat.ssp"], osp=osp_path, fmus=copies)

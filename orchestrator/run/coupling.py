@@ -42,6 +42,15 @@ CONNECTIONS: tuple[Connection, ...] = (
     Connection("plant", "w_plus", "agents", "w_plus"),
 )
 
+#: The coupled system's own outputs (an exported system declares and connects them): ‖w‖,
+#: and per agent θ, u and y.
+SYSTEM_OUTPUTS: tuple[tuple[str, str], ...] = (
+    ("plant", "w_norm"),
+    ("agents", "theta"),
+    ("agents", "u"),
+    ("plant", "y"),
+)
+
 #: Parameters both models hold that must agree: the sensor box and the guidance law use the
 #: same half-width, and the walls the same domain.
 SHARED_PARAMETERS: tuple[str, ...] = ("l", "eps")

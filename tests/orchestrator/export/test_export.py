@@ -7,10 +7,11 @@ import sys
 import zipfile
 from xml.etree import ElementTree as ET
 
+import fmpy
 import pytest
-from helpers import ROOT, cli
+from helpers import PAPER, cli
 
-from orchestrator.config.scenario import load_scenario
+from orchestrator.config.scenario import SPECS, load_scenario
 from orchestrator.export.systems import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
 
 NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}
@@ -18,7 +19,7 @@ NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}
 
 @pytest.fixture(scope="module")
 def case():
-    return load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile_tau_varying")
+    return load_scenario(PAPER).case("mobile_tau_varying")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +35,15 @@ def parsed_value(text: str, fmi_type: str):
     return text
 
 
+def with_codes(params):
+    """A case's parameters as the export writes them: every choice also as its code."""
+    out = dict(params)
+    for spec in (*SPECS["plant"].values(), *SPECS["agents"].values()):
+        if spec.choices and spec.name in params:
+            out[spec.name + "_code"] = spec.choices.index(params[spec.name]) + 1
+    return out
+
+
 def test_ssp_archive_holds_the_system_the_fmus_and_the_case(case, exported, paper_fmus):
     with zipfile.ZipFile(exported.ssp) as zf:
         assert sorted(zf.namelist()) == [
@@ -41,8 +51,9 @@ def test_ssp_archive_holds_the_system_the_fmus_and_the_case(case, exported, pape
             "resources/DpsAgents.fmu",
             "resources/DpsPlant.fmu",
         ]
+        # The FMUs as exported for the case (its defaults inside), the same as beside the OSP.
         for model, name in (("plant", "DpsPlant.fmu"), ("agents", "DpsAgents.fmu")):
-            assert zf.read(f"resources/{name}") == paper_fmus[model].read_bytes()
+            assert zf.read(f"resources/{name}") == exported.fmus[model].read_bytes()
         text = zf.read("SystemStructure.ssd").decode()
     # libcosim and ecos match the prefixes literally.
     for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("osp", OSP_SSP), ("oms", OMS)):
@@ -68,7 +79,8 @@ def test_ssp_archive_holds_the_system_the_fmus_and_the_case(case, exported, pape
     assert connector("agents", "u[1]") == ("output", "Real")
     assert connector("plant", "n_cells") == ("parameter", "Integer")
     assert connector("agents", "law") == ("parameter", "String")
-    for comp, params in (("plant", case.plant), ("agents", case.agents)):
+    assert connector("agents", "law_code") == ("parameter", "Integer")
+    for comp, params in (("plant", with_codes(case.plant)), ("agents", with_codes(case.agents))):
         (pset,) = comps[comp].findall(
             "ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/ssv:ParameterSet", NS
         )
@@ -88,9 +100,20 @@ def test_ssp_archive_holds_the_system_the_fmus_and_the_case(case, exported, pape
         (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
         for c in conns
     }
-    assert len(conns) == len(ends) == 6 * 2
+    # 6 per agent between the components, and the system's own outputs (no endElement).
+    assert len(conns) == len(ends) == 6 * 2 + 1 + 3 * 2
     assert ("agents", "theta_dot[2]", "plant", "theta_dot[2]") in ends
     assert ("plant", "w_plus[1]", "agents", "w_plus[1]") in ends
+    assert ("plant", "w_norm", None, "w_norm") in ends and ("agents", "u[2]", None, "u[2]") in ends
+    outputs = root.findall("ssd:System/ssd:Connectors/ssd:Connector", NS)
+    assert {c.get("name") for c in outputs} == {e[3] for e in ends if e[2] is None}
+    assert {c.get("kind") for c in outputs} == {"output"}
+    # The flat variant (libcosim, ecos): the same, its outputs declared but not connected.
+    with zipfile.ZipFile(exported.flat_ssp) as zf:
+        flat = ET.fromstring(zf.read("SystemStructure.ssd"))
+    flat_conns = flat.findall("ssd:System/ssd:Connections/ssd:Connection", NS)
+    assert len(flat_conns) == 12 and all(c.get("endElement") for c in flat_conns)
+    assert len(flat.findall("ssd:System/ssd:Connectors/ssd:Connector", NS)) == len(outputs)
     ex = root.find("ssd:DefaultExperiment", NS)
     assert (float(ex.get("startTime")), float(ex.get("stopTime"))) == (0.0, 20.0)
     fixed = ex.find(
@@ -132,7 +155,7 @@ def test_osp_file_follows_libcosims_schema_order_with_typed_initial_values(case,
         for iv in sims[comp].iterfind("o:InitialValues/o:InitialValue", NS):
             (typed,) = list(iv)
             got[iv.get("variable")] = parsed_value(typed.get("value"), typed.tag.split("}")[1])
-        assert got == dict(params)  # INF (xs:double) reads back as inf
+        assert got == with_codes(params)  # INF (xs:double) reads back as inf
     assert got["R"] == float("inf") and got["law"] == "theorem1"
     pairs = [
         tuple((v.get("simulator"), v.get("name")) for v in vc)
@@ -143,7 +166,7 @@ def test_osp_file_follows_libcosims_schema_order_with_typed_initial_values(case,
 
 
 def test_export_refuses_a_case_for_other_fmus(paper_fmus, tmp_path):
-    case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
+    case = load_scenario(PAPER).case("mobile")
     three = dataclasses.replace(case, master=dataclasses.replace(case.master, n_agents=3))
     with pytest.raises(ExportError, match="n = 2 agents"):
         export_case(three, paper_fmus, tmp_path)
@@ -157,7 +180,7 @@ def test_export_command_writes_the_default_folder(paper_fmus, tmp_path):
     fmu_dir = str(paper_fmus["plant"].parent)
     res = cli(
         "export",
-        str(ROOT / "scenarios" / "paper.toml"),
+        str(PAPER),
         "--case",
         "fixed",
         "--fmus",
@@ -170,9 +193,31 @@ def test_export_command_writes_the_default_folder(paper_fmus, tmp_path):
         "DpsAgents.fmu",
         "DpsPlant.fmu",
         "OspSystemStructure.xml",
+        "fixed.flat.ssp",
         "fixed.ssp",
     ]
     assert "--parameterSet fixed" in res.stdout.replace("\n", " ")
-    bad = cli("export", str(ROOT / "scenarios" / "paper.toml"), "--case", "nope", cwd=tmp_path)
+    bad = cli("export", str(PAPER), "--case", "nope", cwd=tmp_path)
     assert bad.returncode == 2
     assert "no case 'nope'" in bad.stderr.replace("\n", " ")
+
+
+def test_an_exported_fmu_runs_its_case_with_no_parameter_set(case, exported):
+    """The FMUs beside the OSP (and in the archives) have the case's values as their defaults:
+    in the modelDescription's start values and in the model itself."""
+    from fmu_helpers import start
+
+    md = {
+        v.name: v.start
+        for v in fmpy.read_model_description(str(exported.fmus["plant"])).modelVariables
+    }
+    assert md["delay_profile"] == "sine" and int(md["delay_profile_code"]) == 2
+    assert float(md["tau_amp"]) == case.plant["tau_amp"] == 0.5
+    fmu = start(exported.fmus["plant"])  # sets nothing
+    vr = fmu.vr
+    code, cells = fmu.call(
+        "get", lambda: fmu.slave.getInteger([vr["delay_profile_code"], vr["n_cells"]])
+    )
+    assert list(fmu.get(("tau_amp",))) == [0.5]
+    assert (code, cells) == (2, case.plant["n_cells"])
+    fmu.free()

@@ -181,7 +181,7 @@ def ours_jacobi(case, paper_fmus):
 def test_libcosim_matches_our_master_with_the_hosts_exchange(
     system, case, exported, gamma, ours_libcosim, ours_jacobi, tmp_path
 ):
-    path = exported.osp if system == "osp" else exported.ssp
+    path = exported.osp if system == "osp" else exported.flat_ssp
     out = tmp_path / "libcosim.csv"
     n = case.master.n_steps
     run_host("libcosim", str(path), str(out), str(n), *COMPARED, *INPUTS)
@@ -218,7 +218,7 @@ def test_ecos_library_matches_our_master_with_the_hosts_exchange(
     out = tmp_path / "ecos.csv"
     m = case.master
     run_host(
-        "ecos", str(exported.ssp), str(out), str(m.n_steps), repr(m.step), case.name, *COMPARED
+        "ecos", str(exported.flat_ssp), str(out), str(m.n_steps), repr(m.step), case.name, *COMPARED
     )
     host = read_host_csv(out)
     assert len(host["time"]) == m.n_steps + 1  # t0 included
@@ -249,7 +249,7 @@ def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp
             str(ecos_cli),
             "simulate",
             "--path",
-            str(exported.ssp),
+            str(exported.flat_ssp),
             "--stepSize",
             repr(m.step),
             # ecos steps while t + h <= stop with t summed in floating point (0.99000000000000066
@@ -271,7 +271,7 @@ def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp
         pytest.fail(f"ecos needs Debian's libtbb12 (make test installs it): {res.stderr}")
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout[-2000:]}\n{res.stderr[-4000:]}"
     # The CSV is <ssp stem>.csv in the working folder; ", " separates (names hold commas).
-    lines = (tmp_path / f"{case.name}.csv").read_text().splitlines()
+    lines = (tmp_path / f"{exported.flat_ssp.stem}.csv").read_text().splitlines()
     header = lines[0].split(", ")
     rows = [dict(zip(header, line.split(", "), strict=True)) for line in lines[1:]]
     assert [int(r["iterations"]) for r in rows] == list(range(m.n_steps + 1))
