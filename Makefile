@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 FMUDIR := build/fmus
 
-.PHONY: venv fmus demo figures test lint format bench clean sysdeps
+.PHONY: venv cofmupy fmus demo figures test lint format bench clean sysdeps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +14,16 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 venv: $(STAMP)
+
+# cofmupy pins pythonfmu==0.6.3 and fmpy==0.3.20: the third-party tests run it from its own venv.
+COFMUPY := .venv-cofmupy
+$(COFMUPY)/.installed-stamp:
+	$(PYTHON) -m venv $(COFMUPY)
+	$(COFMUPY)/bin/python -m pip install --quiet --upgrade pip
+	$(COFMUPY)/bin/python -m pip install --quiet cofmupy==1.0.0
+	touch $@
+
+cofmupy: $(COFMUPY)/.installed-stamp
 
 fmus: venv
 	$(BIN)/dps-cosim build --out $(FMUDIR)
@@ -44,7 +54,7 @@ sysdeps:
 		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libtbb12 unzip; \
 	fi
 
-test: fmus lint sysdeps
+test: fmus lint sysdeps cofmupy
 	$(BIN)/python -m pytest
 
 bench: fmus

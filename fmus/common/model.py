@@ -339,9 +339,16 @@ class Model(ABC):
         try:
             document = json.loads(path.read_text(encoding="utf-8"))
             values = dict(document["parameters"])
+            inputs = {str(k): float(v) for k, v in dict(document.get("inputs", {})).items()}
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ConfigError(PARAMETERS_FILE, f"cannot be read: {exc}") from None
         self.set_parameters(values)
+        # The case's consistent t0 inputs, for hosts that step before they set any input.
+        for name, value in inputs.items():
+            e = self.layout.by_name.get(name)
+            if e is None or e.var.causality != "input":
+                raise ConfigError(f"{PARAMETERS_FILE}: {name}", "is not an input of this model")
+            self.set_real(np.array([e.vr]), [value])
 
     def _store(self, kind: str) -> Any:
         return self._stores[kind]

@@ -45,6 +45,7 @@ from orchestrator.config.scenario import SPECS
 from orchestrator.errors import UsageError
 from orchestrator.files import atomic_path
 from orchestrator.run.coupling import CONNECTIONS, SYSTEM_OUTPUTS
+from orchestrator.run.runner import initial_inputs
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -313,18 +314,28 @@ def osp_document(
     return _xml_bytes(root)
 
 
-def case_fmu(fmu: Path, case: Case, component: str, target: Path) -> None:
+def case_fmu(
+    fmu: Path,
+    case: Case,
+    component: str,
+    target: Path,
+    inputs: dict[str, float] | None = None,
+) -> None:
     """Write a copy of `fmu` that runs `case` as itself with no parameter set: its defaults are
     the case's (resources/dps_parameters.json, which the model reads, and the start values of
-    its modelDescription), and the case's tables are in its resources."""
+    its modelDescription), its inputs start at the case's consistent t0 values
+    (`initial_inputs`, for hosts that step before they set an input), and the case's tables
+    are in its resources."""
     params = case_parameters(case)[component]
+    inputs = initial_inputs(case)[component] if inputs is None else inputs
+    starts = {**params, **inputs}
     with zipfile.ZipFile(fmu) as src:
         md = ET.fromstring(src.read("modelDescription.xml"))
         for sv in md.iter("ScalarVariable"):
             name = sv.get("name", "")
-            if name in params:
+            if name in starts:
                 typed = sv[0]
-                typed.set("start", fmi_value(params[name], typed.tag))
+                typed.set("start", fmi_value(starts[name], typed.tag))
         ET.indent(md, space="  ")
         description = ET.tostring(md, encoding="utf-8", xml_declaration=True)
         files = case.files(component)
@@ -335,7 +346,7 @@ def case_fmu(fmu: Path, case: Case, component: str, target: Path) -> None:
                 if info.filename not in added:
                     dst.writestr(info, src.read(info))
             dst.writestr("modelDescription.xml", description)
-            document = {"case": case.name, "parameters": params}
+            document = {"case": case.name, "parameters": params, "inputs": inputs}
             dst.writestr(f"resources/{PARAMETERS_FILE}", json.dumps(document, indent=1))
             for name, source in files.items():
                 dst.write(source, f"resources/{name}")
@@ -359,10 +370,11 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
     osp = osp_document(case, variables, names)
 
     copies = {}
+    inputs = initial_inputs(case)
     for c in COMPONENTS:
         copies[c] = out_dir / names[c]
         with atomic_path(copies[c]) as tmp:
-            case_fmu(fmus[c], case, c, tmp)
+            case_fmu(fmus[c], case, c, tmp, inputs[c])
     archives = {}
     for suffix, connect in ((".ssp", True), (".flat.ssp", False)):
         ssd = ssd_document(

@@ -231,6 +231,36 @@ def run_case(
     )
 
 
+def initial_inputs(case: Case) -> dict[str, dict[str, float]]:
+    """The case's consistent inputs at t0 by component and FMI name: what our master's
+    initialisation sets before the first step (solved in process, with the FMUs' own code)."""
+    m = case.master
+    layouts = layouts_for(m.n_agents, m.profile_points)
+    slaves = make_slaves(case, Engine.direct, None, None)
+    try:
+        for slave in slaves.values():
+            slave.setup(m.start_time)
+        for name, slave in slaves.items():
+            slave.set_parameters(case.parameters(name))
+        execution = Execution(
+            slaves=slaves,
+            coupling=Coupling.of(layouts),
+            start_time=m.start_time,
+            step_size=m.step,
+            n_steps=0,
+            algorithm=make_algorithm(m.scheme, m.interpolate),
+        )
+        execution.initialize()
+        inputs: dict[str, dict[str, float]] = {name: {} for name in slaves}
+        for link in execution.coupling.links:
+            values = slaves[link.dst].get(link.dst_names)
+            inputs[link.dst].update(zip(link.dst_names, map(float, values), strict=True))
+        return inputs
+    finally:
+        for slave in slaves.values():
+            slave.finish()
+
+
 def write_case(run: CaseRun, out_dir: Path) -> Path:
     """DIR/<case>/results.csv, atomically; partial when the case failed."""
     path = out_dir / run.case.name / "results.csv"

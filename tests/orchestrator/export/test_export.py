@@ -13,6 +13,7 @@ from helpers import PAPER, cli
 
 from orchestrator.config.scenario import SPECS, load_scenario
 from orchestrator.export.systems import OMS, OSP, OSP_SSP, SSC, SSD, SSV, ExportError, export_case
+from orchestrator.run import runner
 
 NS = {"ssd": SSD, "ssc": SSC, "ssv": SSV, "osp": OSP_SSP, "oms": OMS, "o": OSP}
 
@@ -221,3 +222,27 @@ def test_an_exported_fmu_runs_its_case_with_no_parameter_set(case, exported):
     assert list(fmu.get(("tau_amp",))) == [0.5]
     assert (code, cells) == (2, case.plant["n_cells"])
     fmu.free()
+
+
+def test_an_exported_fmus_inputs_start_at_the_cases_consistent_t0_values(
+    case, exported, paper_fmus
+):
+    """A host that steps before it sets an input (sofirpy) starts from what our master's
+    initialisation would have set: the input start values are the fmi engine's t0 inputs."""
+    from fmu_helpers import start
+
+    short = dataclasses.replace(case, master=dataclasses.replace(case.master, stop_time=0.01))
+    run = runner.run_case(short, "fmi", paper_fmus)
+    assert run.ok, run.error
+    t0 = run.result[0]
+    for component, link_inputs in (("plant", ("theta", "theta_dot", "u")), ("agents", ("y",))):
+        md = fmpy.read_model_description(str(exported.fmus[component]))
+        inputs = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+        for name, value in inputs.items():
+            base = name.split("[")[0]
+            if base in link_inputs:  # recorded by our master under the same name
+                assert value == t0[name], (component, name)
+        fmu = start(exported.fmus[component])  # sets nothing: the model holds them too
+        assert list(fmu.get(tuple(inputs))) == list(inputs.values())
+        fmu.free()
+    assert t0["u[1]"] != 0.0  # u0 = −Γ y0: not the FMU's generic start value

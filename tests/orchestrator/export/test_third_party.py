@@ -1,37 +1,44 @@
-"""The exported FMUs in third-party masters — libcosim (libcosimpy) and ecos (ecospy's C++
-command line and library) — against our master on the same case and step.
+"""Every case's export in third-party masters — libcosim, ecos (library and command line),
+fmu-manipulation-toolbox's container, cofmupy and sofirpy — against our master run with the
+same exchange, to 1e-12 relative; and each case runs as itself in each of them.
 
 What the hosts do, read in their sources:
 
 - libcosim, `src/cosim/algorithm/fixed_step_algorithm.cpp` (`do_step`, `calculate_and_transfer`)
-  and `src/cosim/slave_simulator.cpp` (`do_step`): every slave steps (in a thread pool); each
-  sets the inputs cached since the last transfer, calls fmi2DoStep and reads all its exposed
-  variables at once. Only after all have stepped are the outputs read copied into the
-  connected inputs' caches, which reach the FMUs just before their next fmi2DoStep. Its
-  observers see the values read right after fmi2DoStep. It never calls
-  fmi2SetRealInputDerivatives.
-- ecos, `src/ecos/algorithm/fixed_step_algorithm.cpp` and `src/ecos/simulation.cpp`
-  (`simulation::step`): the same for each instance (apply_sets, step, apply_gets), then every
-  connection transfers, then every instance sets the transferred inputs and reads its outputs
-  again. Its CSV writer and `get_real` report those re-read values.
+  and `src/cosim/slave_simulator.cpp` (`do_step`): every slave steps; each sets the inputs
+  cached since the last transfer, calls fmi2DoStep and reads its variables. Only after all
+  have stepped are the outputs copied into the connected inputs' caches, which reach the FMUs
+  just before their next fmi2DoStep. Its observers see the values read right after
+  fmi2DoStep. It never calls fmi2SetRealInputDerivatives.
+- ecos, `src/ecos/algorithm/fixed_step_algorithm.cpp` and `src/ecos/simulation.cpp`: the same
+  for each instance, then every connection transfers, then every instance sets the transferred
+  inputs and reads its outputs again; its CSV and `get_real` report those re-read values.
+- fmu-manipulation-toolbox 2.0's container (`container.c`), in its default "parallel" mode:
+  every embedded FMU steps from the inputs set so far, then the container reads all their
+  outputs and sets the connected inputs before the next step. (`-sequential` is ignored for an
+  .ssp.)
+- cofmupy 1.0.0 (`DefaultMaster.do_step`, cosim_method "jacobi"): every FMU steps, then the
+  outputs are read and kept as the next step's inputs. Every input starts at 0 unless the
+  FMU's "initialization" gives it.
+- sofirpy 1.0.2 (`Simulator.simulate`): every FMU steps, then the connections are walked in
+  the order of `connections_config`, each reading its output and setting its input at once.
+  Nothing is exchanged before the first step: the inputs start at their start values.
 
-Both are Jacobi schemes, but their exchange reads every output *before* it sets any input.
-Ours (`orchestrator.master.Jacobi`) exchanges in the order of the direct feedthroughs: θ first,
-then y and w± read at the new θ, then u read from the new y. So by design the hosts differ from
-our Jacobi, and from our Gauss–Seidel even more: the plant gets u(t+h) = −Γ y(t) one step late,
-and the agents get y, w± taken at the plant's own end-of-step box position θ + θ'h instead
-of the agents' θ(t+h). `HostJacobi` below is the hosts' exchange in our master's terms. With it
-our master (run_case, the fmi engine) must match every host to 1e-9, and the test also checks
-the one-step shift in the hosts' own data.
+So the hosts differ from our Jacobi and Gauss–Seidel (`orchestrator.run.master`) by design: the
+plant gets u one step late, and the agents get y, w± taken at the plant's own end-of-step box
+position. `HostExchange` is each host's exchange in our master's terms: with it our master
+(run_case, the fmi engine) must match every host to TOL relative to each output's range.
 
 The FMUs get no special environment: each master runs with PATH=/usr/bin:/bin and no
-virtual environment activated, so the gateway finds the build's libpython by itself.
+virtual environment activated, so the FMU runtime finds its Python by itself. Each host is
+given only what `dps-cosim export` wrote and what its documentation asks for.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import itertools
 import os
 import shutil
 import subprocess
@@ -42,101 +49,154 @@ from unittest import mock
 
 import numpy as np
 import pytest
-from helpers import ROOT
+from helpers import PAPER, ROOT
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.export.systems import export_case
 from orchestrator.run import runner
 
 if TYPE_CHECKING:
+    from orchestrator.run.coupling import Link
     from orchestrator.run.master import Execution
 
 HOSTS = Path(__file__).with_name("third_party_hosts.py")
-STOP_TIME = 1.0  # 100 steps: ecos' command line divides by numSteps // 10 (SIGFPE below 10)
-TOL = 1e-9
+#: The venv `make test` gives cofmupy (it pins pythonfmu 0.6.3 and fmpy 0.3.20).
+COFMUPY_PYTHON = Path(os.environ.get("DPS_COFMUPY_PYTHON", ROOT / ".venv-cofmupy/bin/python"))
+STOP_TIME = 0.2  # 20 steps: ecos' command line divides by numSteps // 10 (SIGFPE below 10)
+#: Largest |host − ours| relative to the largest |ours| of that output over the run.
+TOL = 1e-12
 #: std::to_string(double) in ecos' CSV writer prints six decimals: half a unit of the sixth.
 CSV_ROUNDING = 5e-7
-N = 2
+CASES = tuple(load_scenario(PAPER).cases)
 PLANT_OUT = ("w_norm", *(f"{v}[{i}]" for v in ("y", "w_minus", "w_plus") for i in (1, 2)))
 AGENTS_OUT = tuple(f"{v}[{i}]" for v in ("theta", "theta_dot", "u", "f") for i in (1, 2))
-#: Compared with our master: every output of both FMUs but the profile (recorded as is).
+#: Compared with our master: every output of both FMUs but the profile.
 COMPARED = (*(f"plant.{v}" for v in PLANT_OUT), *(f"agents.{v}" for v in AGENTS_OUT))
-#: Also recorded from the hosts: inputs, for the shift checks.
+#: Also recorded from libcosim: the plant's inputs, for the one-step shift check.
 INPUTS = tuple(f"plant.u[{i}]" for i in (1, 2))
 HOST_ENV = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"), "LANG": "C.UTF-8"}
+#: The largest relative difference seen per host over the cases (printed at the end).
+LARGEST: dict[str, tuple[float, str]] = {}
 
 
-class HostJacobi:
-    """libcosim's and ecos's fixed-step algorithm in our master's terms.
+def _role(link: Link) -> str:
+    if link.dst == "agents":
+        return "sensing"  # y, w± → agents
+    return "actuation" if "u[1]" in link.dst_names else "positions"  # u, or θ and θ' → plant
 
-    Both FMUs step from the inputs set so far; right after, every connected output is read,
-    and only then are the inputs set (so y is read before θ changes and u before y changes).
-    `sets_now`: set the inputs at the end of the step, before the observers read (ecos); else
-    keep them until just before the next fmi2DoStep (libcosim's set cache), so the observers
-    see the outputs as read after fmi2DoStep. The FMUs receive the same calls either way.
+
+class HostExchange:
+    """A third-party master's fixed-step exchange in our master's terms (an `Algorithm`).
+
+    Each step runs `ops` in order: ("step", slave) steps the slave from t_k; ("pull", link)
+    reads the link's source outputs now and keeps them for its destination; ("push", slave)
+    sets on the slave what was pulled for it; ("xfer", link) reads and sets at once. Links
+    are named by their role: positions (θ, θ'), sensing (y, w±), actuation (u). Our
+    observers record after the last op. Before step 0 our initialisation has set every input
+    to the consistent t0 values, which is what each host starts from too.
     """
 
-    name = "host-jacobi"
+    name = "host-exchange"
 
-    def __init__(self, sets_now: bool) -> None:
-        self.sets_now = sets_now
-        self.pending: list | None = None
-
-    def _set_pending(self, execution: Execution) -> None:
-        for link, values in self.pending or []:
-            execution.slaves[link.dst].set(link.dst_names, values)
-        self.pending = None
+    def __init__(self, ops: tuple[tuple[str, str], ...]) -> None:
+        self.ops = ops
+        self.pending: dict[str, list[tuple[Link, np.ndarray]]] = {"plant": [], "agents": []}
 
     def step(self, execution: Execution, k: int) -> None:
         t, h = execution.time(k), execution.step_size
         slaves = execution.slaves
-        # Before step 0 our initialisation has set every input already, to the values the
-        # hosts' initialisation transfers (they agree when leaving initialisation mode does not
-        # change the outputs, as here).
-        self._set_pending(execution)
-        slaves["plant"].do_step(t, h)
-        slaves["agents"].do_step(t, h)
-        links = execution.coupling.links  # positions, sensing, actuation
-        self.pending = [(link, slaves[link.src].get(link.src_names)) for link in links]
-        if self.sets_now:
-            self._set_pending(execution)
+        links = {_role(link): link for link in execution.coupling.links}
+        for op, arg in self.ops:
+            if op == "step":
+                slaves[arg].do_step(t, h)
+            elif op == "push":
+                for link, values in self.pending[arg]:
+                    slaves[link.dst].set(link.dst_names, values)
+                self.pending[arg] = []
+            elif op == "pull":
+                link = links[arg]
+                self.pending[link.dst].append((link, slaves[link.src].get(link.src_names)))
+            else:
+                link = links[arg]
+                slaves[link.dst].set(link.dst_names, slaves[link.src].get(link.src_names))
 
 
-def short_case(scheme: str = "jacobi"):
-    case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
-    master = dataclasses.replace(case.master, stop_time=STOP_TIME, scheme=scheme, interpolate=False)
+_PUSH = (("push", "plant"), ("push", "agents"))
+_STEP = (("step", "plant"), ("step", "agents"))
+_PULL = (("pull", "positions"), ("pull", "sensing"), ("pull", "actuation"))
+#: Exchange name -> the ops of one step.
+EXCHANGES: dict[str, tuple[tuple[str, str], ...]] = {
+    # libcosim, the container's default, cofmupy: observed before the pending sets.
+    "jacobi-late": (*_PUSH, *_STEP, *_PULL),
+    # ecos: the same, observed after the sets.
+    "jacobi-late-set": (*_STEP, *_PULL, *_PUSH),
+    # sofirpy: connection by connection, grouped by the input's component (plant first).
+    "per-connection": (*_STEP, ("xfer", "positions"), ("xfer", "actuation"), ("xfer", "sensing")),
+}
+
+
+def short_case(name: str):
+    case = load_scenario(PAPER).case(name)
+    master = dataclasses.replace(case.master, stop_time=STOP_TIME, interpolate=False)
     return dataclasses.replace(case, master=master)
 
 
-def ours(case, fmus, algorithm=None) -> np.ndarray:
-    """Our master on the case; with `algorithm`, that one instead of the case's scheme."""
-    if algorithm is None:
-        run = runner.run_case(case, "fmi", fmus)
-    else:
-        with mock.patch.object(runner, "make_algorithm", return_value=algorithm):
-            run = runner.run_case(case, "fmi", fmus)
-    assert run.ok, run.error
-    return run.result
+_OURS: dict[tuple[str, str], np.ndarray] = {}
+
+
+def ours(case, fmus, exchange: str) -> np.ndarray:
+    """Our master on the case with a host's exchange ("jacobi": our own Jacobi); cached."""
+    key = (case.name, exchange)
+    if key not in _OURS:
+        if exchange == "jacobi":
+            jacobi = dataclasses.replace(
+                case, master=dataclasses.replace(case.master, scheme="jacobi")
+            )
+            run = runner.run_case(jacobi, "fmi", fmus)
+        else:
+            algorithm = HostExchange(EXCHANGES[exchange])
+            with mock.patch.object(runner, "make_algorithm", return_value=algorithm):
+                run = runner.run_case(case, "fmi", fmus)
+        assert run.ok, run.error
+        _OURS[key] = run.result
+    return _OURS[key]
 
 
 def read_host_csv(path: Path) -> dict[str, np.ndarray]:
     data = np.genfromtxt(path, delimiter=",", names=True, deletechars="")
-    return {name: np.asarray(data[name], dtype=float) for name in data.dtype.names}
+    return {name: np.atleast_1d(np.asarray(data[name], dtype=float)) for name in data.dtype.names}
 
 
-def worst(host: dict[str, np.ndarray], result: np.ndarray, rows: slice) -> tuple[float, str]:
-    """Largest |host − ours| over the compared outputs, and where."""
-    diffs = {
-        col: float(np.max(np.abs(host[col] - result[col.split(".", 1)[1]][rows])))
-        for col in COMPARED
-    }
-    col = max(diffs, key=diffs.get)
+def relative(host: np.ndarray, mine: np.ndarray) -> float:
+    """max |host − mine| over the largest |mine| (absolute where mine is all zero)."""
+    scale = float(np.max(np.abs(mine)))
+    return float(np.max(np.abs(host - mine))) / (scale if scale > 0 else 1.0)
+
+
+def worst(
+    host: dict, result: np.ndarray, rows: slice, columns: dict[str, str]
+) -> tuple[float, str]:
+    """Largest relative |host − ours| over `columns` (host column -> our column), and where."""
+    diffs = {col: relative(host[col], result[ours_col][rows]) for col, ours_col in columns.items()}
+    col = max(diffs, key=diffs.__getitem__)
     return diffs[col], col
 
 
-def run_host(*args: str) -> None:
+def compared(names=COMPARED) -> dict[str, str]:
+    return {name: name.split(".", 1)[1] for name in names}
+
+
+def note(host: str, case: str, got: float, where: str) -> None:
+    print(
+        f"\n{host} on {case}: largest |{host} − our master (same exchange)| = {got:.3e} ({where})"
+    )
+    if got >= LARGEST.get(host, (-1.0, ""))[0]:
+        LARGEST[host] = (got, f"{case}: {where}")
+
+
+def run_host(*args: str, python: Path | str = sys.executable) -> None:
     res = subprocess.run(
-        [sys.executable, str(HOSTS), *args],
+        [str(python), str(HOSTS), *args],
         env=HOST_ENV,
         capture_output=True,
         text=True,
@@ -145,87 +205,78 @@ def run_host(*args: str) -> None:
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout[-2000:]}\n{res.stderr[-4000:]}"
 
 
-@pytest.fixture(scope="module")
-def case():
-    return short_case()
+@pytest.fixture(scope="module", params=CASES)
+def case(request):
+    return short_case(request.param)
 
 
 @pytest.fixture(scope="module")
 def exported(case, paper_fmus, tmp_path_factory):
-    return export_case(case, paper_fmus, tmp_path_factory.mktemp("export"))
+    return export_case(case, paper_fmus, tmp_path_factory.mktemp(f"export_{case.name}"))
 
 
-@pytest.fixture(scope="module")
-def gamma(case) -> np.ndarray:
-    return np.array([[case.agents[f"Gamma[{i},{j}]"] for j in (1, 2)] for i in (1, 2)])
-
-
-@pytest.fixture(scope="module")
-def ours_libcosim(case, paper_fmus):
-    """Our master with the hosts' exchange, observed as libcosim observes (before the sets)."""
-    return ours(case, paper_fmus, HostJacobi(sets_now=False))
-
-
-@pytest.fixture(scope="module")
-def ours_ecos(case, paper_fmus):
-    """Our master with the hosts' exchange, observed as ecos observes (after the sets)."""
-    return ours(case, paper_fmus, HostJacobi(sets_now=True))
-
-
-@pytest.fixture(scope="module")
-def ours_jacobi(case, paper_fmus):
-    return ours(case, paper_fmus)
+def test_the_cases_differ_so_each_comparison_tells_them_apart(paper_fmus):
+    """A host that ran another case (or the FMUs' defaults) would fail the comparisons below."""
+    results = {name: ours(short_case(name), paper_fmus, "jacobi-late") for name in CASES}
+    for a, b in itertools.combinations(CASES, 2):
+        got, where = worst(
+            {f"x.{v}": results[a][v] for v in (*PLANT_OUT, *AGENTS_OUT)},
+            results[b],
+            slice(None),
+            {f"x.{v}": v for v in (*PLANT_OUT, *AGENTS_OUT)},
+        )
+        assert got > 1e6 * TOL, f"{a} and {b} give the same outputs ({where}: {got:.1e})"
 
 
 @pytest.mark.parametrize("system", ["osp", "ssp"])
-def test_libcosim_matches_our_master_with_the_hosts_exchange(
-    system, case, exported, gamma, ours_libcosim, ours_jacobi, tmp_path
-):
+def test_libcosim(system, case, exported, paper_fmus, tmp_path):
     path = exported.osp if system == "osp" else exported.flat_ssp
     out = tmp_path / "libcosim.csv"
     n = case.master.n_steps
     run_host("libcosim", str(path), str(out), str(n), *COMPARED, *INPUTS)
     host = read_host_csv(out)
+    mine = ours(case, paper_fmus, "jacobi-late")
     # libcosim initialises in its first step: rows are t1..tN.
-    np.testing.assert_allclose(host["time"], ours_libcosim["time"][1:], rtol=0, atol=1e-12)
-    got, where = worst(host, ours_libcosim, slice(1, None))
-    print(
-        f"\nlibcosim ({system}): largest |libcosim − our master (host exchange)| = {got:.3e} ({where})"
-    )
+    np.testing.assert_allclose(host["time"], mine["time"][1:], rtol=0, atol=1e-12)
+    got, where = worst(host, mine, slice(1, None), compared())
+    note(f"libcosim ({system})", case.name, got, where)
     assert got <= TOL
-
-    # The expected difference from our Jacobi: the actuation arrives one step late. In the
-    # host's own records, the plant's input u at t_k is the agents' output at t_(k−1), and the
-    # agents' u at t_k is −Γ y with the plant's y at t_(k−1) (law theorem1, R = ∞).
+    # In the host's own records the plant's input u at t_k is the agents' output at t_(k−1).
     u = np.column_stack([host[f"agents.u[{i}]"] for i in (1, 2)])
     u_plant = np.column_stack([host[f"plant.u[{i}]"] for i in (1, 2)])
-    y = np.column_stack([host[f"plant.y[{i}]"] for i in (1, 2)])
     assert np.array_equal(u_plant[1:], u[:-1])
+
+
+def test_libcosim_differs_from_our_jacobi_by_the_late_actuation(paper_fmus, tmp_path):
+    """The expected difference: with u one step late, u(t_k) = −Γ y(t_(k−1)) (law theorem1,
+    R = ∞), and the outputs are far from our own Jacobi's."""
+    case = short_case("mobile")
+    exported = export_case(case, paper_fmus, tmp_path / "export")
+    out = tmp_path / "libcosim.csv"
+    run_host("libcosim", str(exported.osp), str(out), str(case.master.n_steps), *COMPARED)
+    host = read_host_csv(out)
+    gamma = np.array([[case.agents[f"Gamma[{i},{j}]"] for j in (1, 2)] for i in (1, 2)])
+    u = np.column_stack([host[f"agents.u[{i}]"] for i in (1, 2)])
+    y = np.column_stack([host[f"plant.y[{i}]"] for i in (1, 2)])
     np.testing.assert_allclose(u[1:], -(y[:-1] @ gamma.T), rtol=0, atol=1e-12)
-    off, where = worst(host, ours_jacobi, slice(1, None))
-    w_off = float(np.max(np.abs(host["plant.w_norm"] - ours_jacobi["w_norm"][1:])))
-    print(
-        f"libcosim ({system}): largest |libcosim − our Jacobi| = {off:.3e} ({where}); "
-        f"in ‖w‖ {w_off:.3e}, as expected"
-    )
+    off, where = worst(host, ours(case, paper_fmus, "jacobi"), slice(1, None), compared())
+    print(f"\nlibcosim − our Jacobi: {off:.3e} relative ({where}), as expected")
     assert off > 1e3 * TOL
 
 
-def test_ecos_library_matches_our_master_with_the_hosts_exchange(
-    case, exported, ours_ecos, tmp_path
-):
+def test_ecos_library(case, exported, paper_fmus, tmp_path):
     """ecospy's library is the engine of the `ecos` command line, read at full precision."""
     out = tmp_path / "ecos.csv"
     m = case.master
-    run_host(
-        "ecos", str(exported.flat_ssp), str(out), str(m.n_steps), repr(m.step), case.name, *COMPARED
-    )
+    args = (str(m.n_steps), repr(m.step), case.name, *COMPARED)
+    run_host("ecos", str(exported.flat_ssp), str(out), *args)
     host = read_host_csv(out)
+    mine = ours(case, paper_fmus, "jacobi-late-set")
     assert len(host["time"]) == m.n_steps + 1  # t0 included
     # ecos sums its clock step by step; ours is t0 + k h.
-    np.testing.assert_allclose(host["time"], ours_ecos["time"], rtol=0, atol=1e-12)
-    got, where = worst(host, ours_ecos, slice(None))
-    print(f"\necos (library): largest |ecos − our master (host exchange)| = {got:.3e} ({where})")
+    np.testing.assert_allclose(host["time"], mine["time"], rtol=0, atol=1e-12)
+    got, where = worst(host, mine, slice(None), compared())
+    note("ecos (library)", case.name, got, where)
     assert got <= TOL
 
 
@@ -242,7 +293,7 @@ def ecos_cli(tmp_path_factory) -> Path:
     return exe
 
 
-def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp_path):
+def test_ecos_command_line(case, exported, paper_fmus, ecos_cli, tmp_path):
     m = case.master
     res = subprocess.run(
         [
@@ -252,8 +303,8 @@ def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp
             str(exported.flat_ssp),
             "--stepSize",
             repr(m.step),
-            # ecos steps while t + h <= stop with t summed in floating point (0.99000000000000066
-            # + 0.01 > 1): half a step more gives every step.
+            # ecos steps while t + h <= stop with t summed in floating point: half a step more
+            # gives every step.
             "--stopTime",
             repr(m.stop_time + m.step / 2),
             "--parameterSet",
@@ -277,15 +328,85 @@ def test_ecos_command_line_runs_the_ssp(case, exported, ours_ecos, ecos_cli, tmp
     assert [int(r["iterations"]) for r in rows] == list(range(m.n_steps + 1))
     # The SSP's parameter set reached the FMUs with its types.
     last = rows[-1]
-    assert last["agents::law[STR]"] == "theorem1"
+    assert last["agents::law[STR]"] == case.agents["law"]
     assert last["plant::n_cells[INT]"] == str(case.plant["n_cells"])
     assert float(last["agents::R[REAL]"]) == sys.float_info.max  # ∞ in the SSD: see export.py
-    assert float(last["plant::a1[REAL]"]) == 0.003
+    assert float(last["plant::a1[REAL]"]) == case.plant["a1"]
+    mine = ours(case, paper_fmus, "jacobi-late-set")
     got = 0.0
     for col in COMPARED:
         component, var = col.split(".", 1)
         printed = np.array([float(r[f"{component}::{var}[REAL]"]) for r in rows])
         assert np.all(np.isfinite(printed)), col
-        got = max(got, float(np.max(np.abs(printed - ours_ecos[var]))))
-    print(f"\necos (command line): largest |CSV − our master (host exchange)| = {got:.3e}")
-    assert got <= CSV_ROUNDING + TOL
+        got = max(got, float(np.max(np.abs(printed - mine[var]))))
+    print(f"\necos (command line) on {case.name}: largest |CSV − our master| = {got:.3e}")
+    if got >= LARGEST.get("ecos (CSV, absolute)", (-1.0, ""))[0]:
+        LARGEST["ecos (CSV, absolute)"] = (got, f"{case.name}: six decimals")
+    assert got <= CSV_ROUNDING
+
+
+def test_fmu_manipulation_toolbox_container(case, exported, paper_fmus, tmp_path):
+    """A container built from the exported .ssp (whose parameters it drops: the FMUs' defaults
+    are the case), its system outputs recorded by fmpy. (fmucontainer 2.0 ignores
+    -sequential for an .ssp: its -dump-json says sequential=false.)"""
+    out = tmp_path / "container.csv"
+    m = case.master
+    run_host("fmucontainer", str(exported.ssp), str(out), str(m.n_steps), repr(m.step), "parallel")
+    host = read_host_csv(out)
+    outputs = ("w_norm", *(f"{v}[{i}]" for v in ("theta", "u", "y") for i in (1, 2)))
+    assert sorted(host) == sorted(("time", *outputs))
+    mine = ours(case, paper_fmus, "jacobi-late")
+    np.testing.assert_allclose(host["time"], mine["time"], rtol=0, atol=1e-12)
+    got, where = worst(host, mine, slice(None), {name: name for name in outputs})
+    note("fmucontainer", case.name, got, where)
+    assert got <= TOL
+
+
+def test_fmutool_checks_both_fmus(exported):
+    fmutool = Path(sys.executable).with_name("fmutool")
+    for fmu in exported.fmus.values():
+        res = subprocess.run(
+            [str(fmutool), "-input", str(fmu), "-check"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        log = res.stdout + res.stderr
+        assert res.returncode == 0, log
+        assert "seems to be compliant with FMI-2.0" in log, log
+        assert "No semantic error" in log, log
+        assert "ERROR" not in log, log
+
+
+def test_cofmupy(case, exported, paper_fmus, tmp_path):
+    if not COFMUPY_PYTHON.is_file():
+        pytest.fail(f"no cofmupy venv at {COFMUPY_PYTHON} (make test creates it)")
+    out = tmp_path / "cofmupy.csv"
+    m = case.master
+    run_host(
+        "cofmupy",
+        str(exported.flat_ssp),
+        str(out),
+        str(m.n_steps),
+        repr(m.step),
+        python=COFMUPY_PYTHON,
+    )
+    host = read_host_csv(out)
+    mine = ours(case, paper_fmus, "jacobi-late")
+    # cofmupy sums its clock step by step.
+    np.testing.assert_allclose(host["time"], mine["time"][1:], rtol=0, atol=1e-12)
+    got, where = worst(host, mine, slice(1, None), compared())
+    note("cofmupy", case.name, got, where)
+    assert got <= TOL
+
+
+def test_sofirpy(case, exported, paper_fmus, tmp_path):
+    out = tmp_path / "sofirpy.csv"
+    m = case.master
+    run_host("sofirpy", str(exported.flat_ssp), str(out), str(m.n_steps), repr(m.step))
+    host = read_host_csv(out)
+    mine = ours(case, paper_fmus, "per-connection")
+    np.testing.assert_allclose(host["time"], mine["time"], rtol=0, atol=1e-12)
+    got, where = worst(host, mine, slice(None), compared())
+    note("sofirpy", case.name, got, where)
+    assert got <= TOL
