@@ -66,9 +66,9 @@ def build_key(model: str, options: BuildOptions) -> str:
 
 
 def _environment_files(stage: Path) -> list[Path]:
-    """resources/dps_python.txt (the libpython the gateway loads in C hosts, and its home),
-    resources/dps_environment.json (this environment's site directories, for sys.path) and
-    resources/requirements.txt (numpy and scipy, for `pythonfmu deploy` on another machine)."""
+    """resources/dps_environment.json (this environment's site directories, for sys.path) and
+    resources/requirements.txt (numpy and scipy, for `pythonfmu deploy` on another machine).
+    resources/dps_python.txt (which Python the runtime uses) is written by install_gateway."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     libpython = Path(libdir) / soname
@@ -78,8 +78,6 @@ def _environment_files(stage: Path) -> list[Path]:
             "the FMUs; use a Python built with --enable-shared (Debian's, or pyenv's with "
             "PYTHON_CONFIGURE_OPTS=--enable-shared)"
         )
-    py = stage / "dps_python.txt"
-    py.write_text(f"libpython={libpython}\nhome={sys.base_prefix}\n", encoding="utf-8")
     sites = [
         *site.getsitepackages(),
         *([site.getusersitepackages()] if site.ENABLE_USER_SITE else []),
@@ -95,7 +93,7 @@ def _environment_files(stage: Path) -> list[Path]:
 
     req = stage / "requirements.txt"
     req.write_text(f"numpy=={numpy.__version__}\nscipy=={scipy.__version__}\n", encoding="utf-8")
-    return [py, env, req]
+    return [env, req]
 
 
 def build_fmu(model: str, options: BuildOptions, out_dir: Path, *, force: bool = False) -> Path:

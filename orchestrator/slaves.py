@@ -65,6 +65,9 @@ class FmuSlave:
         self.n_agents = len(self.fmu.names("theta"))
         self.call_seconds = 0.0
         self._vrs: dict[tuple[str, ...], list[int]] = {}
+        # FMI 2.0 allows fmi2Terminate only once initialised and not after an error (the
+        # gateway refuses it otherwise); free alone is the way out then.
+        self._terminable = False
 
     def _refs(self, names: tuple[str, ...]) -> list[int]:
         refs = self._vrs.get(names)
@@ -79,6 +82,9 @@ class FmuSlave:
         t0 = time.perf_counter()
         try:
             return self.fmu.call(call, fn)
+        except CoSimError:
+            self._terminable = False
+            raise
         finally:
             self.call_seconds += time.perf_counter() - t0
 
@@ -93,6 +99,7 @@ class FmuSlave:
 
     def exit_initialization(self) -> None:
         self._timed("fmi2ExitInitializationMode", self.fmu.slave.exitInitializationMode)
+        self._terminable = True
 
     def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None:
         refs = self._refs(names)
@@ -121,7 +128,8 @@ class FmuSlave:
 
     def finish(self) -> None:
         try:
-            self.fmu.call("fmi2Terminate", self.fmu.slave.terminate)
+            if self._terminable:
+                self.fmu.call("fmi2Terminate", self.fmu.slave.terminate)
         finally:
             self.fmu.free()
 

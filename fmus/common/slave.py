@@ -294,6 +294,31 @@ class GuardedSlave(Fmi2Slave):
     def set_string(self, vrs: list[int], values: list[str]) -> None:
         self._guard("fmi2SetString", lambda: Fmi2Slave.set_string(self, vrs, values))
 
+    def set_real_input_derivatives(
+        self, vrs: list[int], orders: list[int], values: list[float]
+    ) -> None:
+        """fmi2SetRealInputDerivatives (called by the C bridge): set the inputs' first time
+        derivatives for the next step, through each input's own setter in input mode 1."""
+
+        def apply() -> None:
+            for vr, order in zip(vrs, orders, strict=True):
+                var = self.vars.get(vr)
+                if var is None:
+                    raise InputError(f"value reference {vr}", "is not a variable of this FMU")
+                if order != 1:
+                    raise InputError(
+                        var.name, f"only first derivatives (order 1) are supported, got {order}"
+                    )
+                if var.causality != Fmi2Causality.input:
+                    raise InputError(var.name, "is not an input: it has no input derivative")
+            self.input_mode = 1
+            try:
+                Fmi2Slave.set_real(self, list(vrs), list(values))
+            finally:
+                self.input_mode = 0
+
+        self._guard("fmi2SetRealInputDerivatives", apply)
+
     def get_real(self, vrs: list[int]) -> list[float]:
         nan = [float("nan")] * len(vrs)
         return self._guard("fmi2GetReal", lambda: Fmi2Slave.get_real(self, vrs), nan)

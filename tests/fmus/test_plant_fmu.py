@@ -162,10 +162,10 @@ def test_state_get_set_is_bit_exact(plant_fmu):
 
 def test_garbage_state_bytes_are_an_error_not_a_crash(plant_fmu):
     fmu = start(plant_fmu)
-    state = fmu.slave.deSerializeFMUstate(b"not a state")
     with pytest.raises(FmuError) as err:
-        fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
-    assert err.value.status == 3 and "unreadable" in " ".join(err.value.messages)
+        fmu.call("fmi2DeSerializeFMUstate", lambda: fmu.slave.deSerializeFMUstate(b"not a state"))
+    assert err.value.status == 3
+    assert "not a serialized FMU state of this FMU" in " ".join(err.value.messages)
     fmu.free()
 
 

@@ -1,4 +1,4 @@
-"""Tests for the C FMI 2.0 gateway that orchestrator.gateway installs into pythonfmu FMUs.
+"""Tests for the FMU runtime (gateway + bridge) that orchestrator.gateway installs into pythonfmu FMUs.
 
 Everything that loads an FMU binary runs in a subprocess (this file executed as a
 script, see ``_run_scenario``), so a segfault fails one test instead of killing pytest.
@@ -24,8 +24,9 @@ from orchestrator.gateway import GatewayBuildError, install_gateway
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODULE_NAME = "gw_probe_slave"
 MODEL_IDENTIFIER = "GwProbe"
-INNER_ARCNAME = "binaries/linux64/pythonfmu/libpythonfmu-export.so"
+BRIDGE_ARCNAME = "binaries/linux64/dps/libdps_pybridge.so"
 OUTER_ARCNAME = f"binaries/linux64/{MODEL_IDENTIFIER}.so"
+PYTHON_ARCNAME = "resources/dps_python.txt"
 
 MODE_NORMAL = 0
 MODE_ERROR_IN_INIT = 1
@@ -138,6 +139,8 @@ def _scenario(spec: dict) -> dict:
     extract(spec["fmu"], unzipdir=unzip)
     for relative in spec.get("delete", []):
         (unzip / relative).unlink()
+    for relative, text in spec.get("replace", {}).items():
+        (unzip / relative).write_bytes(text.encode("latin-1"))
     md = read_model_description(spec["fmu"])
     vr = {v.name: v.valueReference for v in md.modelVariables}
 
@@ -235,9 +238,8 @@ def _scenario(spec: dict) -> dict:
         status("terminate", slave.fmi2Terminate, c)
 
     run()
-    if max(report["calls"].values()) < 4:  # after fmi2Fatal nothing may be called, not even free
-        slave.fmi2FreeInstance(c)
-        report["freed"] = True
+    slave.fmi2FreeInstance(c)  # allowed in every state, also after an error
+    report["freed"] = True
     return report
 
 
@@ -327,25 +329,42 @@ def test_install_layout_and_idempotence(raw_fmu: Path, tmp_path: Path) -> None:
     shutil.copy2(raw_fmu, fmu)
     with zipfile.ZipFile(raw_fmu) as z:
         original = {i.filename: z.read(i) for i in z.infolist()}
-    pythonfmu_binary = original[OUTER_ARCNAME]
+    pythonfmu_binaries = {n for n in original if n.startswith("binaries/")}
+    assert OUTER_ARCNAME in pythonfmu_binaries and len(pythonfmu_binaries) > 1  # win64 too
 
     install_gateway(fmu)
-    install_gateway(fmu)  # must rebuild the gateway, not wrap it in itself
+    install_gateway(fmu)  # must rebuild the runtime, not wrap it in itself
 
     with zipfile.ZipFile(fmu) as z:
         installed = {i.filename: z.read(i) for i in z.infolist()}
         assert z.testzip() is None
-    # Other platforms' plain pythonfmu binaries are dropped: they would report errors as OK.
-    other_platforms = {n for n in original if n.startswith("binaries/") and "/linux64/" not in n}
-    assert other_platforms  # pythonfmu ships a win64 binary; the check below must bite
-    assert set(installed) == (set(original) - other_platforms) | {INNER_ARCNAME}
-    assert installed[INNER_ARCNAME] == pythonfmu_binary
-    assert installed[OUTER_ARCNAME] != pythonfmu_binary
-    assert b"FMI2_PYTHONFMU_GATEWAY_V1" in installed[OUTER_ARCNAME]
+    # pythonfmu's binaries are gone on every platform: the gateway and the bridge are the runtime.
+    binaries = {n for n in installed if n.startswith("binaries/")}
+    assert binaries == {OUTER_ARCNAME, BRIDGE_ARCNAME}
+    assert set(installed) == (set(original) - pythonfmu_binaries) | binaries | {PYTHON_ARCNAME}
+    for data in original.values():
+        if len(data) > 1000:
+            assert data not in (installed[OUTER_ARCNAME], installed[BRIDGE_ARCNAME])
+    assert b"FMI2_DPS_GATEWAY_V2" in installed[OUTER_ARCNAME]
     for name, data in original.items():
-        if name != OUTER_ARCNAME and name not in other_platforms:
+        if name not in pythonfmu_binaries:
             assert installed[name] == data, name
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    assert f"version={version}\n" in installed[PYTHON_ARCNAME].decode()
     assert [p.name for p in tmp_path.iterdir()] == [fmu.name]  # no temp files left behind
+
+
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="readelf not available")
+def test_neither_library_needs_libpython(gateway_fmu: Path, tmp_path: Path) -> None:
+    with zipfile.ZipFile(gateway_fmu) as z:
+        for arcname in (OUTER_ARCNAME, BRIDGE_ARCNAME):
+            library = tmp_path / Path(arcname).name
+            library.write_bytes(z.read(arcname))
+            dynamic = subprocess.run(
+                ["readelf", "-d", str(library)], capture_output=True, text=True, check=True
+            ).stdout
+            needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
+            assert needed and not [line for line in needed if "libpython" in line], needed
 
 
 @pytest.mark.skipif(shutil.which("nm") is None, reason="nm not available")
@@ -369,6 +388,13 @@ def test_gateway_exports_only_fmi2_functions(gateway_fmu: Path, tmp_path: Path) 
         "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus",
     }  # fmt: skip
     assert exported == expected
+    bridge = tmp_path / "bridge.so"
+    with zipfile.ZipFile(gateway_fmu) as z:
+        bridge.write_bytes(z.read(BRIDGE_ARCNAME))
+    out = subprocess.run(
+        ["nm", "-D", "--defined-only", str(bridge)], capture_output=True, text=True, check=True
+    ).stdout
+    assert {line.split()[-1] for line in out.splitlines() if line.strip()} == {"dps_bridge_api"}
 
 
 def test_missing_compiler_raises(raw_fmu: Path, tmp_path: Path) -> None:
@@ -393,14 +419,27 @@ def test_compiler_failure_reports_stderr_and_leaves_fmu_alone(
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([fmu.name, fake_cc.name])
 
 
-def test_fmu_without_linux_binary_raises(raw_fmu: Path, tmp_path: Path) -> None:
-    fmu = tmp_path / "nolinux.fmu"
+def test_fmu_without_a_python_module_is_refused(raw_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / "nomodule.fmu"
     with zipfile.ZipFile(raw_fmu) as src, zipfile.ZipFile(fmu, "w") as dst:
         for info in src.infolist():
-            if not info.filename.startswith("binaries/linux64/"):
+            if info.filename != "resources/slavemodule.txt":
                 dst.writestr(info, src.read(info))
-    with pytest.raises(GatewayBuildError, match="no linux64 binary"):
+    before = fmu.read_bytes()
+    with pytest.raises(GatewayBuildError, match="not a pythonfmu FMU"):
         install_gateway(fmu)
+    assert fmu.read_bytes() == before
+
+
+def test_fmu_without_any_binary_gets_the_runtime(raw_fmu: Path, tmp_path: Path) -> None:
+    fmu = tmp_path / raw_fmu.name
+    with zipfile.ZipFile(raw_fmu) as src, zipfile.ZipFile(fmu, "w") as dst:
+        for info in src.infolist():
+            if not info.filename.startswith("binaries/"):
+                dst.writestr(info, src.read(info))
+    install_gateway(fmu)
+    report = _run_scenario(tmp_path, fmu, {"mode": MODE_NORMAL})
+    assert report["instantiated"] and report["y"] == 6.0
 
 
 def test_validate_fmu_has_no_problems(gateway_fmu: Path) -> None:
@@ -543,30 +582,63 @@ def test_unzip_dir_with_space_and_hash(gateway_fmu: Path, tmp_path: Path) -> Non
 def test_bad_resource_location_fails_cleanly(gateway_fmu: Path, tmp_path: Path, uri: str) -> None:
     report = _run_scenario(tmp_path, gateway_fmu, {"uri": uri})
     assert not report["instantiated"]
-    assert any("gateway:" in m and "resource" in m.lower() for m in _messages(report, 3)), report
+    errors = _messages(report, 3)
+    assert any("fmi2Instantiate:" in m and "resource" in m.lower() for m in errors), report
 
 
-def test_missing_pythonfmu_binary_is_reported(gateway_fmu: Path, tmp_path: Path) -> None:
-    report = _run_scenario(tmp_path, gateway_fmu, {"delete": [INNER_ARCNAME]})
-    assert report["version"] == "2.0"  # answered without loading pythonfmu
+@pytest.mark.parametrize(
+    ("change", "phrase"),
+    [
+        ({"delete": [BRIDGE_ARCNAME]}, "No such file"),
+        ({"replace": {BRIDGE_ARCNAME: "not an ELF file " * 64}}, "invalid ELF header"),
+    ],
+)
+def test_missing_or_broken_bridge_is_a_clear_error(
+    gateway_fmu: Path, tmp_path: Path, change: dict, phrase: str
+) -> None:
+    report = _run_scenario(tmp_path, gateway_fmu, change)
+    assert report["version"] == "2.0"  # answered without loading anything
     assert not report["instantiated"]
-    fatal = _messages(report, 4)
-    assert any("dlopen" in m and "libpythonfmu-export.so" in m for m in fatal), report
+    errors = _messages(report, 3)
+    assert any(
+        "fmi2Instantiate" in m and "Python bridge" in m and BRIDGE_ARCNAME in m and phrase in m
+        for m in errors
+    ), report
+    assert _messages(report, 4) == []  # an error, not fatal
 
 
-def test_uncaught_exception_in_do_step_is_fatal(gateway_fmu: Path, tmp_path: Path) -> None:
+def test_uncaught_exception_in_do_step_is_an_error(gateway_fmu: Path, tmp_path: Path) -> None:
     report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_RAISE_IN_STEP, "logging_on": False})
-    assert report["calls"]["doStep"] == 4
-    fatal = _messages(report, 4)
-    assert any("probe boom in do_step" in m for m in fatal), report
+    assert report["calls"]["doStep"] == 3
+    errors = _messages(report, 3)
+    assert any(
+        m.startswith("probe: fmi2DoStep: RuntimeError: probe boom in do_step") for m in errors
+    )
+    # a short traceback names the model's own line
+    assert any(f"{MODULE_NAME}.py" in m and "raise RuntimeError" in m for m in errors), errors
+    assert report.get("freed")
 
 
-def test_uncaught_exception_in_exit_init_is_fatal(gateway_fmu: Path, tmp_path: Path) -> None:
+def test_uncaught_exception_in_exit_init_is_an_error(gateway_fmu: Path, tmp_path: Path) -> None:
     report = _run_scenario(tmp_path, gateway_fmu, {"mode": MODE_RAISE_IN_INIT, "logging_on": False})
-    assert report["calls"]["exitInit"] == 4
-    # pythonfmu loses the exception text here ("unknown error"); its fatal message still arrives
-    fatal = _messages(report, 4)
-    assert any("Fatal py exception" in m and "exitInitializationMode" in m for m in fatal), report
+    assert report["calls"]["exitInit"] == 3
+    errors = _messages(report, 3)
+    want = "probe: fmi2ExitInitializationMode: ValueError: probe boom in exit_initialization_mode"
+    assert any(m.startswith(want) for m in errors), report
+    assert _messages(report, 4) == []
+
+
+def test_another_python_version_is_refused_in_a_python_host(
+    gateway_fmu: Path, tmp_path: Path
+) -> None:
+    """The FMU says it was built for 3.99: this process's Python cannot run it, and says so."""
+    here = f"{sys.version_info.major}.{sys.version_info.minor}"
+    report = _run_scenario(
+        tmp_path, gateway_fmu, {"replace": {PYTHON_ARCNAME: "version=3.99\nstandalone=0\n"}}
+    )
+    assert not report["instantiated"]
+    errors = _messages(report, 3)
+    assert any("built for Python 3.99" in m and f"runs Python {here}" in m for m in errors), report
 
 
 if __name__ == "__main__":
