@@ -135,27 +135,3 @@ def test_c_host_matches_the_fmpy_master(c_host, paper_fmus, tmp_path, case_name)
     worst = max(float(np.max(np.abs(got[c] - ours[c]))) for c in RECORD)
     print(f"{case_name}: largest |C host − fmpy master| over {len(RECORD)} outputs: {worst:.3e}")
     assert worst <= 1e-12
-
-
-def test_c_host_reports_a_missing_python_clearly(c_host, paper_fmus, tmp_path):
-    """With the recorded libpython gone, the gateway says what the FMU needs."""
-    import zipfile
-
-    broken = tmp_path / "DpsPlant.fmu"
-    with zipfile.ZipFile(paper_fmus["plant"]) as src, zipfile.ZipFile(broken, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "resources/dps_python.txt":
-                data = b"libpython=/nonexistent/libpython3.11.so.1.0\nhome=/nonexistent\n"
-            dst.writestr(item, data)
-    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    plan = write_plan(
-        sc.case("fixed"), {"plant": broken, "agents": paper_fmus["agents"]}, tmp_path, 0.1, 0.01
-    )
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
-    res = subprocess.run(
-        [str(c_host), str(plan)], env=env, capture_output=True, text=True, timeout=120
-    )
-    assert res.returncode != 0
-    assert "needs the Python it was built with, /nonexistent/libpython3.11.so.1.0" in res.stderr
-    assert "pythonfmu deploy" in res.stderr

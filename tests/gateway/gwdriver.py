@@ -1,0 +1,417 @@
+"""Scenarios the runtime tests run in a fresh interpreter: ``python gwdriver.py SCENARIO JSON``.
+
+Each prints one JSON line with what it observed; the tests assert on it (and on the exit code,
+so that a crash fails one test instead of the session). FMI calls go through fmpy's raw
+ctypes functions, so any argument — a freed pointer included — reaches the FMU as given.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import shutil
+import sys
+import tempfile
+from ctypes import (
+    byref,
+    c_char_p,
+    c_double,
+    c_int,
+    c_size_t,
+    c_uint,
+    c_void_p,
+    create_string_buffer,
+)
+from pathlib import Path
+
+
+class Host:
+    """One extraction of an FMU, loaded with fmpy; every logged message is kept."""
+
+    def __init__(self, fmu: str, unzip: str | None = None) -> None:
+        from fmpy import calloc, extract, free, read_model_description
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        self.unzip = Path(unzip or tempfile.mkdtemp(prefix="gwdriver_"))
+        extract(fmu, unzipdir=str(self.unzip))
+        self.md = read_model_description(fmu)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.slave = FMU2Slave(
+            guid=self.md.guid,
+            unzipDirectory=str(self.unzip),
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName="probe",
+        )
+        self.logs: list[dict] = []
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        addLoggerProxy(byref(self.callbacks))
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.uri = (self.unzip / "resources").as_uri().encode()
+
+    def _log(self, env, name, status, category, message) -> None:
+        self.logs.append(
+            {
+                "instance": (name or b"").hex(),
+                "status": int(status),
+                "message": (message or b"").decode("utf-8", "replace"),
+            }
+        )
+
+    def instantiate(self, name: bytes = b"probe") -> int | None:
+        return self.slave.fmi2Instantiate(
+            name, 1, self.md.guid.encode(), self.uri, byref(self.callbacks), 0, 1
+        )
+
+    def call(self, function: str, *args) -> tuple[int, list[str]]:
+        """(status, the messages logged during the call); fmpy's exception becomes the status."""
+        from fmpy.fmi1 import FMICallException
+
+        mark = len(self.logs)
+        try:
+            result = getattr(self.slave, "fmi2" + function)(*args)
+            status = 0 if result is None else int(result)
+        except FMICallException as exc:
+            status = int(exc.status)
+        return status, [m["message"] for m in self.logs[mark:]]
+
+    def refs(self, *names: str):
+        return (c_uint * len(names))(*(self.vr[n] for n in names))
+
+    def free(self, c) -> None:
+        self.slave.fmi2FreeInstance(c)
+
+    def unload(self) -> None:
+        """Unload the library (as fmpy's freeInstance does) and remove the extraction."""
+        self.slave.freeLibrary()
+        shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------- state machine
+
+
+def reach(host: Host, state: str):
+    """A fresh GwFull instance in `state` ("Freed": a pointer that was freed)."""
+    c = host.instantiate()
+    assert c, host.logs
+    steps = {
+        "Instantiated": [],
+        "InitializationMode": ["setup", "enter"],
+        "StepComplete": ["setup", "enter", "exit"],
+        "StepFailed": ["setup", "enter", "exit", "mode1", "step"],
+        "Terminated": ["setup", "enter", "exit", "term"],
+        "Error": ["setup", "enter", "exit", "mode2", "step"],
+        "Freed": ["free"],
+    }[state]
+    for s in steps:
+        if s == "setup":
+            host.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)
+        elif s == "enter":
+            host.call("EnterInitializationMode", c)
+        elif s == "exit":
+            host.call("ExitInitializationMode", c)
+        elif s == "term":
+            host.call("Terminate", c)
+        elif s.startswith("mode"):
+            host.call("SetInteger", c, host.refs("mode"), 1, (c_int * 1)(int(s[4:])))
+        elif s == "step":
+            host.call("DoStep", c, 0.0, 0.1, 1)
+        elif s == "free":
+            host.free(c)
+    return c
+
+
+def _state_of(host: Host, c) -> c_void_p:
+    state = c_void_p()
+    host.call("GetFMUstate", c, byref(state))
+    return state
+
+
+def _serialized(host: Host, c) -> bytes:
+    state = _state_of(host, c)
+    size = c_size_t()
+    host.call("SerializedFMUstateSize", c, state, byref(size))
+    buffer = create_string_buffer(size.value)
+    host.call("SerializeFMUstate", c, state, buffer, size)
+    host.call("FreeFMUstate", c, byref(state))
+    return buffer.raw
+
+
+def calls(host: Host):
+    """Every FMI function with valid arguments: name → f(c) -> (status, messages)."""
+    r = host.refs
+
+    def with_state(function):
+        def run(c):
+            state = _state_of(host, c)
+            return function(c, state)
+
+        return run
+
+    def serialize(c, state):
+        size = c_size_t()
+        host.call("SerializedFMUstateSize", c, state, byref(size))
+        return host.call("SerializeFMUstate", c, state, create_string_buffer(size.value), size)
+
+    def deserialize(c):
+        data = _serialized(host, c)
+        return host.call("DeSerializeFMUstate", c, data, len(data), byref(c_void_p()))
+
+    def free_instance(c):
+        host.free(c)
+        return 0, []
+
+    return {
+        "SetDebugLogging": lambda c: host.call("SetDebugLogging", c, 1, 0, None),
+        "SetupExperiment": lambda c: host.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
+        "EnterInitializationMode": lambda c: host.call("EnterInitializationMode", c),
+        "ExitInitializationMode": lambda c: host.call("ExitInitializationMode", c),
+        "Terminate": lambda c: host.call("Terminate", c),
+        "Reset": lambda c: host.call("Reset", c),
+        "GetReal": lambda c: host.call("GetReal", c, r("y"), 1, (c_double * 1)()),
+        "GetInteger": lambda c: host.call("GetInteger", c, r("k"), 1, (c_int * 1)()),
+        "GetBoolean": lambda c: host.call("GetBoolean", c, r("flag"), 1, (c_int * 1)()),
+        "GetString": lambda c: host.call("GetString", c, r("label"), 1, (c_char_p * 1)()),
+        "SetReal": lambda c: host.call("SetReal", c, r("u"), 1, (c_double * 1)(1.5)),
+        "SetInteger": lambda c: host.call("SetInteger", c, r("k"), 1, (c_int * 1)(7)),
+        "SetBoolean": lambda c: host.call("SetBoolean", c, r("flag"), 1, (c_int * 1)(1)),
+        "SetString": lambda c: host.call("SetString", c, r("label"), 1, (c_char_p * 1)(b"x")),
+        "GetFMUstate": lambda c: host.call("GetFMUstate", c, byref(c_void_p())),
+        "SetFMUstate": with_state(lambda c, s: host.call("SetFMUstate", c, s)),
+        "FreeFMUstate": with_state(lambda c, s: host.call("FreeFMUstate", c, byref(s))),
+        "SerializedFMUstateSize": with_state(
+            lambda c, s: host.call("SerializedFMUstateSize", c, s, byref(c_size_t()))
+        ),
+        "SerializeFMUstate": with_state(serialize),
+        "DeSerializeFMUstate": deserialize,
+        "GetDirectionalDerivative": lambda c: host.call(
+            "GetDirectionalDerivative",
+            c,
+            r("y"),
+            1,
+            r("u"),
+            1,
+            (c_double * 1)(1.0),
+            (c_double * 1)(),
+        ),
+        "SetRealInputDerivatives": lambda c: host.call(
+            "SetRealInputDerivatives", c, r("u"), 1, (c_int * 1)(1), (c_double * 1)(0.5)
+        ),
+        "GetRealOutputDerivatives": lambda c: host.call(
+            "GetRealOutputDerivatives", c, r("y"), 1, (c_int * 1)(1), (c_double * 1)()
+        ),
+        "DoStep": lambda c: host.call("DoStep", c, 0.1, 0.1, 1),
+        "CancelStep": lambda c: host.call("CancelStep", c),
+        "GetStatus": lambda c: host.call("GetStatus", c, 0, byref(c_int())),
+        "GetRealStatus": lambda c: host.call("GetRealStatus", c, 2, byref(c_double())),
+        "GetIntegerStatus": lambda c: host.call("GetIntegerStatus", c, 0, byref(c_int())),
+        "GetBooleanStatus": lambda c: host.call("GetBooleanStatus", c, 3, byref(c_int())),
+        "GetStringStatus": lambda c: host.call("GetStringStatus", c, 1, byref(c_char_p())),
+        "FreeInstance": free_instance,
+    }
+
+
+def scenario_table(spec: dict) -> dict:
+    """Every call in one state, each on a fresh instance: status and messages."""
+    host = Host(spec["fmu"])
+    out = {}
+    for name, function in calls(host).items():
+        c = reach(host, spec["state"])
+        mark = len(host.logs)
+        status, messages = function(c)
+        out[name] = {"status": status, "messages": messages, "all": host.logs[mark:]}
+        host.free(c)  # also for "Freed": a second free must be harmless
+    return out
+
+
+def scenario_sequence(spec: dict) -> dict:
+    """The call sequences of the issue, each from a fresh instance: the status of every call."""
+    host = Host(spec["fmu"])
+    out = []
+    for sequence in spec["sequences"]:
+        c = host.instantiate()
+        table = calls(host)
+        statuses = []
+        for name in sequence:
+            status, messages = table[name](c)
+            statuses.append([name, status, messages])
+        host.free(c)
+        out.append(statuses)
+    return {"results": out}
+
+
+# ----------------------------------------------------------------------------- misuse
+
+
+def scenario_misuse(spec: dict) -> dict:
+    """One misuse case (spec["case"]) against a fresh instance; what came back."""
+    host = Host(spec["fmu"])
+    case = spec["case"]
+    report: dict = {"case": case}
+    if case == "non_utf8_name":
+        name = b"probe-\xff\xfe-\xc3("
+        c = host.instantiate(name)
+        report["instantiated"] = bool(c)
+        for step in (
+            ("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
+            ("EnterInitializationMode", c),
+            ("ExitInitializationMode", c),
+            ("DoStep", c, 0.0, 0.1, 1),
+        ):
+            report[step[0]] = host.call(*step)[0]
+        report["names"] = sorted({m["instance"] for m in host.logs})
+        host.free(c)
+        report["name_hex"] = name.hex()
+        return report
+    c = host.instantiate()
+    report["instantiated"] = bool(c)
+    host.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)
+    host.call("EnterInitializationMode", c)
+    if case == "set_string_non_utf8":
+        vr = host.refs(spec["variable"])
+        report["bad"] = host.call("SetString", c, vr, 1, (c_char_p * 1)(b"caf\xe9 \xff"))
+        report["null"] = host.call("SetString", c, vr, 1, (c_char_p * 1)(None))
+    elif case in ("get_boolean", "set_boolean"):
+        vr = (c_uint * 1)(spec["vr"])
+        if case == "get_boolean":
+            report["result"] = host.call("GetBoolean", c, vr, 1, (c_int * 1)())
+        else:
+            report["result"] = host.call("SetBoolean", c, vr, 1, (c_int * 1)(1))
+    host.call("ExitInitializationMode", c)
+    if case == "double_free_state":
+        state = _state_of(host, c)
+        stale = c_void_p(state.value)
+        report["first"] = host.call("FreeFMUstate", c, byref(state))
+        report["nulled"] = state.value is None
+        report["second"] = host.call("FreeFMUstate", c, byref(stale))
+        report["null_ok"] = host.call("FreeFMUstate", c, byref(c_void_p()))
+    elif case == "set_freed_state":
+        state = _state_of(host, c)
+        stale = c_void_p(state.value)
+        host.call("FreeFMUstate", c, byref(state))
+        report["set"] = host.call("SetFMUstate", c, stale)
+        report["serialize"] = host.call(
+            "SerializeFMUstate", c, stale, create_string_buffer(64), c_size_t(64)
+        )
+        report["size"] = host.call("SerializedFMUstateSize", c, stale, byref(c_size_t()))
+        report["null"] = host.call("SetFMUstate", c, None)
+        report["garbage"] = host.call("SetFMUstate", c, c_void_p(0x1234))
+    elif case == "foreign_state":
+        other = host.instantiate(b"other")
+        state = _state_of(host, other)
+        report["set"] = host.call("SetFMUstate", c, state)
+        report["free"] = host.call("FreeFMUstate", c, byref(c_void_p(state.value)))
+        report["owner_still_has_it"] = host.call("FreeFMUstate", other, byref(state))
+        host.free(other)
+    elif case == "bad_deserialize":
+        good = _serialized(host, c)
+        for label, data in (
+            ("empty", b""),
+            ("short", good[:10]),
+            ("truncated", good[: len(good) // 2]),
+            ("garbage", b"\x00" * len(good)),
+            ("header_only", good[:40]),
+        ):
+            report[label] = host.call("DeSerializeFMUstate", c, data, len(data), byref(c_void_p()))
+        report["good"] = host.call("DeSerializeFMUstate", c, good, len(good), byref(c_void_p()))
+    elif case == "after_free":
+        host.free(c)
+        host.free(c)  # a second free of the same pointer
+        report["doStep"] = host.call("DoStep", c, 0.0, 0.1, 1)
+        report["getReal"] = host.call("GetReal", c, host.refs("y"), 1, (c_double * 1)())
+        report["setDebugLogging"] = host.call("SetDebugLogging", c, 1, 0, None)
+        report["garbage"] = host.call("Terminate", c_void_p(0xDEADBEEF))
+        host.free(c_void_p(0xDEADBEEF))
+        host.free(None)
+        return report
+    host.free(c)
+    return report
+
+
+# ----------------------------------------------------------------------------- memory
+
+
+def _rss_kib() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024
+
+
+def _cycle(host: Host, steps: int, real: list[str]) -> None:
+    c = host.instantiate()
+    assert c, host.logs[-3:]
+    host.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)
+    host.call("EnterInitializationMode", c)
+    assert host.call("ExitInitializationMode", c)[0] <= 1, host.logs[-3:]
+    refs = host.refs(*real)
+    values = (c_double * len(real))()
+    for k in range(steps):
+        assert host.call("DoStep", c, 0.01 * k, 0.01, 1)[0] <= 1, host.logs[-3:]
+        host.call("GetReal", c, refs, len(real), values)
+    assert host.call("Terminate", c)[0] == 0
+    host.free(c)
+
+
+def scenario_cycles(spec: dict) -> dict:
+    """Instantiate, step and free each FMU n times (fresh extraction each time, or one)."""
+    report: dict = {"rss_kib": [], "cycles": spec["n"]}
+    fmus = spec["fmus"]
+    real = spec.get("real", {})
+    hosts = {} if spec["fresh"] else {f: Host(f) for f in fmus}
+    sys_path = len(sys.path)
+    for k in range(spec["warmup"] + spec["n"]):
+        if k == spec["warmup"]:
+            gc.collect()
+            report["rss_kib"].append(_rss_kib())
+        for f in fmus:
+            host = Host(f) if spec["fresh"] else hosts[f]
+            _cycle(host, spec["steps"], real.get(f, []))
+            if spec["fresh"]:
+                host.unload()
+    gc.collect()
+    report["rss_kib"].append(_rss_kib())
+    report["sys_path_growth"] = len(sys.path) - sys_path
+    names = set(spec.get("classes", []))
+    report["classes"] = sum(
+        1 for o in gc.get_objects() if isinstance(o, type) and o.__name__ in names
+    )
+    report["instances"] = sum(1 for o in gc.get_objects() if type(o).__name__ in names)
+    return report
+
+
+def scenario_rollback(spec: dict) -> dict:
+    """Save a state, fail a step, roll back with fmi2SetFMUstate, step again."""
+    host = Host(spec["fmu"])
+    c = reach(host, "StepComplete")
+    state = _state_of(host, c)
+    host.call("SetInteger", c, host.refs("mode"), 1, (c_int * 1)(2))
+    report = {"error_step": host.call("DoStep", c, 0.0, 0.1, 1)[0]}
+    report["refused_in_error"] = host.call("DoStep", c, 0.1, 0.1, 1)[0]
+    report["set"] = host.call("SetFMUstate", c, state)[0]
+    report["step_after_rollback"] = host.call("DoStep", c, 0.0, 0.1, 1)[0]
+    host.call("FreeFMUstate", c, byref(state))
+    host.free(c)
+    return report
+
+
+SCENARIOS = {
+    "rollback": scenario_rollback,
+    "table": scenario_table,
+    "sequence": scenario_sequence,
+    "misuse": scenario_misuse,
+    "cycles": scenario_cycles,
+}
+
+
+if __name__ == "__main__":
+    result = SCENARIOS[sys.argv[1]](json.loads(sys.argv[2]))
+    print(json.dumps(result))
+    sys.stdout.flush()

@@ -1,0 +1,227 @@
+"""Probe models for the runtime tests: plain pythonfmu slaves, built into FMUs with the runtime.
+
+- `GwFull` has a variable of every type, input and output derivatives, and a `mode` that
+  makes do_step return False (fmi2Discard) or raise, for the state machine and misuse tests.
+- `GwFast` has the optional fast paths (get_real_into / set_real_from) and records what the
+  bridge handed it; it has no Boolean variable.
+- `GwInfo` reports the interpreter it runs in (String output `pyinfo`), for the start-up tests.
+"""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+
+FULL_SOURCE = textwrap.dedent(
+    '''
+    """Every variable type, derivatives, and misbehaviour on request."""
+
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+    from pythonfmu.enums import Fmi2Initial
+
+
+    class GwFull(Fmi2Slave):
+        """y = 2 u; mode 1: do_step returns False; mode 2: do_step raises."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.u = 1.0
+            self.y = 0.0
+            self.k = 0
+            self.mode = 0
+            self.flag = False
+            self.label = "start"
+            self.rates = []
+            self.register_variable(Real("u", causality=Fmi2Causality.input))
+            self.register_variable(
+                Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+            )
+            for name in ("k", "mode"):
+                self.register_variable(
+                    Integer(
+                        name,
+                        causality=Fmi2Causality.parameter,
+                        variability=Fmi2Variability.tunable,
+                    )
+                )
+            self.register_variable(
+                Boolean(
+                    "flag", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete
+                )
+            )
+            self.register_variable(
+                String(
+                    "label", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable
+                )
+            )
+
+        def do_step(self, current_time, step_size):
+            if self.mode == 2:
+                raise RuntimeError("full probe: boom")
+            self.y = 2.0 * self.u
+            return self.mode != 1
+
+        def set_real_input_derivatives(self, vrs, orders, values):
+            self.rates.append((list(vrs), list(orders), list(values)))
+
+        def get_real_output_derivatives(self, vrs, orders):
+            return [0.0 for _ in vrs]
+    '''
+)
+
+FAST_SOURCE = textwrap.dedent(
+    '''
+    """The fast paths: get_real_into / set_real_from on memoryviews of the host's arrays."""
+
+    import numpy as np
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real, String
+    from pythonfmu.enums import Fmi2Initial, Fmi2Variability
+
+
+    class GwFast(Fmi2Slave):
+        """Three inputs and three outputs y_i = 10 u_i; `seen` reports the views' properties."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.values = np.zeros(6)
+            self.seen = ""
+            for i in range(3):
+                self.register_variable(
+                    Real(f"u{i}", causality=Fmi2Causality.input, getter=lambda i=i: self.values[i])
+                )
+            for i in range(3):
+                self.register_variable(
+                    Real(
+                        f"y{i}",
+                        causality=Fmi2Causality.output,
+                        initial=Fmi2Initial.calculated,
+                        getter=lambda i=i: self.values[3 + i],
+                    )
+                )
+            self.register_variable(
+                String(
+                    "seen",
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.calculated,
+                )
+            )
+            self.kept = None
+
+        def _describe(self, name, view):
+            return f"{name}:{type(view).__name__}:{view.format}:{view.readonly}:{len(view)}"
+
+        def set_real_from(self, vrs, values):
+            self.seen = self._describe("vrs", vrs) + " " + self._describe("values", values)
+            refs = np.frombuffer(vrs, dtype=np.uint32)
+            self.values[refs] = np.frombuffer(values, dtype=np.float64)
+            self.kept = values  # a model must not keep it; the bridge releases it anyway
+
+        def get_real_into(self, vrs, out):
+            self.seen = self._describe("vrs", vrs) + " " + self._describe("out", out)
+            target = np.frombuffer(out, dtype=np.float64)
+            refs = np.frombuffer(vrs, dtype=np.uint32)
+            target[:] = self.values[refs]
+
+        def do_step(self, current_time, step_size):
+            self.values[3:] = 10.0 * self.values[:3]
+            try:
+                self.kept[0]
+                self.seen = "kept view still readable"
+            except (ValueError, TypeError):
+                self.seen = "kept view released"
+            return True
+    '''
+)
+
+INFO_SOURCE = textwrap.dedent(
+    '''
+    """Reports the interpreter it runs in."""
+
+    import json
+    import sys
+
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real, String
+    from pythonfmu.enums import Fmi2Initial, Fmi2Variability
+
+
+    def _libpythons():
+        with open("/proc/self/maps", encoding="utf-8") as maps:
+            paths = {line.split()[-1] for line in maps if "/" in line}
+            names = {p: p.rsplit("/", 1)[-1] for p in paths}
+            return sorted(p for p, n in names.items() if n.startswith("libpython") and ".so" in n)
+
+
+    class GwInfo(Fmi2Slave):
+        """`pyinfo`: JSON with the version, prefix, isolation, sys.path and mapped libpythons."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.t = 0.0
+            self.register_variable(
+                Real("t", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
+            )
+            self.register_variable(
+                String(
+                    "pyinfo",
+                    causality=Fmi2Causality.output,
+                    variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.calculated,
+                    getter=self._info,
+                )
+            )
+
+        def _info(self):
+            return json.dumps(
+                {
+                    "version": sys.version.split()[0],
+                    "prefix": sys.prefix,
+                    "isolated": sys.flags.isolated,
+                    "no_user_site": sys.flags.no_user_site,
+                    "ignore_environment": sys.flags.ignore_environment,
+                    "path": sys.path,
+                    "libpython": _libpythons(),
+                    "modules": sorted(m for m in ("numpy", "scipy") if m in sys.modules),
+                }
+            )
+
+        def do_step(self, current_time, step_size):
+            self.t = current_time + step_size
+            return True
+    '''
+)
+
+PROBES = {
+    "GwFull": ("gw_full_probe", FULL_SOURCE),
+    "GwFast": ("gw_fast_probe", FAST_SOURCE),
+    "GwInfo": ("gw_info_probe", INFO_SOURCE),
+}
+
+
+def build_probe(identifier: str, work: Path) -> Path:
+    """Build the probe `identifier` with pythonfmu, then install the runtime; return the FMU."""
+    from pythonfmu.builder import FmuBuilder
+
+    from orchestrator.gateway import install_gateway
+
+    module, source = PROBES[identifier]
+    src = work / "src"
+    src.mkdir(parents=True, exist_ok=True)
+    script = src / f"{module}.py"
+    script.write_text(source)
+    try:
+        fmu = FmuBuilder.build_FMU(
+            script,
+            dest=work / f"{identifier}.fmu",
+            canGetAndSetFMUstate=True,
+            canSerializeFMUstate=True,
+            canInterpolateInputs=True,
+        )
+    finally:
+        # pythonfmu's builder imports the script in this process: leave no trace of it.
+        while str(src) in sys.path:
+            sys.path.remove(str(src))
+        sys.modules.pop(module, None)
+    install_gateway(Path(fmu))
+    return Path(fmu)
