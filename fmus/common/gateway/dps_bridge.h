@@ -58,7 +58,9 @@
  * finalising under the feet of the host's exit handlers was pythonfmu's use-after-free), and
  * the GIL is released right after start-up (PyEval_SaveThread), so any host thread can take it
  * with PyGILState_Ensure. The gateway and the bridge have no constructors, destructors or
- * atexit handlers.
+ * atexit handlers. libpython, once opened, is never unloaded; the bridge is unloaded when the
+ * last instance of its gateway is freed (it leaves nothing in Python that points into it), so
+ * a host that extracts the FMU afresh for every run does not collect one bridge per run.
  *
  * The calls
  * ---------

@@ -579,6 +579,42 @@ static char *br_module_name(const char *resources)
     return name;
 }
 
+/* Is the object behind a weak reference still alive? */
+static int br_weakly_alive(PyObject *ref)
+{
+#if PY_VERSION_HEX >= 0x030D0000
+    PyObject *obj = NULL;
+    int alive = PyWeakref_GetRef(ref, &obj) == 1;
+    Py_XDECREF(obj);
+    PyErr_Clear();
+    return alive;
+#else
+    return PyWeakref_GetObject(ref) != Py_None;
+#endif
+}
+
+/*
+ * Drop our reference to a model object and make sure it is gone. A pythonfmu model is usually
+ * its own reference cycle (its variables' getters close over it), so it outlives the last
+ * reference until a full collection; collect then, or dead instances pile up between
+ * collections and the heap's high-water mark grows with every instantiate/free cycle.
+ * (PyGC_Collect does nothing when the host disabled the collector.)
+ */
+static void br_release_model(PyObject *instance)
+{
+    PyObject *ref = PyWeakref_NewRef(instance, NULL);
+    if (ref == NULL) {
+        PyErr_Clear();
+    }
+    Py_DECREF(instance);
+    if (ref != NULL) {
+        if (br_weakly_alive(ref)) {
+            (void)PyGC_Collect();
+        }
+        Py_DECREF(ref);
+    }
+}
+
 static void br_slave_free(DpsSlave *s)
 {
     if (s->resources != NULL) {
@@ -586,11 +622,14 @@ static void br_slave_free(DpsSlave *s)
         Py_XDECREF(r);
         PyErr_Clear();
     }
-    Py_XDECREF(s->instance);
-    Py_XDECREF(s->cls);
-    Py_XDECREF(s->kwargs);
-    Py_XDECREF(s->resources);
-    s->instance = s->cls = s->kwargs = s->resources = NULL;
+    Py_CLEAR(s->cls);
+    Py_CLEAR(s->kwargs);
+    Py_CLEAR(s->resources);
+    if (s->instance != NULL) {
+        PyObject *instance = s->instance;
+        s->instance = NULL;
+        br_release_model(instance);
+    }
 }
 
 static DpsSlave *br_instantiate(const DpsInstanceArgs *args)
@@ -709,9 +748,10 @@ static fmi2Status br_reset(DpsSlave *s)
         Py_DECREF(empty);
     }
     if (fresh != NULL) {
+        PyObject *old = s->instance;
         br_drain(s); /* the old object's last messages */
-        Py_DECREF(s->instance);
         s->instance = fresh;
+        br_release_model(old);
         br_refresh_capabilities(s);
     }
     return br_leave(s, call, fresh != NULL, gil);

@@ -526,7 +526,15 @@ typedef const char *GwGetVersionFn(void);
 typedef int GwIsInitializedFn(void);
 
 static pthread_mutex_t s_load_mutex = PTHREAD_MUTEX_INITIALIZER;
-static const DpsBridgeApi *s_api; /* once loaded and started; never unloaded */
+/*
+ * The bridge, while this copy of the gateway has instances (and instantiations in progress):
+ * it is unloaded when the last one is freed, so that a host that extracts the FMU afresh for
+ * every run does not collect one bridge per extraction. Nothing in Python points into it (it
+ * defines no types, functions or capsules). libpython is never unloaded.
+ */
+static const DpsBridgeApi *s_api;
+static void *s_bridge;
+static int s_bridgeUsers;
 
 __attribute__((format(printf, 3, 4))) static void gw_format(char *buffer, size_t size, const char *fmt, ...)
 {
@@ -924,6 +932,7 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
 
     pthread_mutex_lock(&s_load_mutex);
     if (s_api != NULL) {
+        s_bridgeUsers++;
         pthread_mutex_unlock(&s_load_mutex);
         return s_api;
     }
@@ -1036,7 +1045,7 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
     /* 3. The bridge: its Python symbols resolve from the global scope now. */
     gw_format(bridgePath, sizeof bridgePath, "%s/%s", dir, DPS_BRIDGE_RELPATH);
     dlerror();
-    bridge = dlopen(bridgePath, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
+    bridge = dlopen(bridgePath, RTLD_NOW | RTLD_LOCAL);
     if (bridge == NULL) {
         const char *e = dlerror();
         gw_format(err, errSize, "the Python bridge %s cannot be loaded: %s; rebuild the FMU with `dps-cosim build`",
@@ -1050,6 +1059,7 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
         gw_format(err, errSize, "the Python bridge %s is not one this gateway can use (%s, ABI %d, need %d); rebuild the FMU",
                   bridgePath, apiFn == NULL ? "no " DPS_BRIDGE_SYMBOL : "wrong ABI", api ? api->abi : -1,
                   DPS_BRIDGE_ABI);
+        dlclose(bridge);
         goto fail;
     }
     {
@@ -1061,6 +1071,7 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
             minor != bridgeMinor) {
             gw_format(err, errSize, "the Python bridge %s was built for Python %d.%d, but the Python here is %s; rebuild the FMU",
                       bridgePath, bridgeMajor, bridgeMinor, version);
+            dlclose(bridge);
             goto fail;
         }
     }
@@ -1072,9 +1083,14 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
     options.paths = (const char *const *)file.paths;
     options.nPaths = file.nPaths;
     if (api->start(&options, err, errSize) != 0) {
+        /* Keep it loaded: it remembers that the start failed, which must not be retried. */
+        (void)dlopen(bridgePath, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+        dlclose(bridge);
         goto fail;
     }
     s_api = api;
+    s_bridge = bridge;
+    s_bridgeUsers = 1;
     free(tried);
     gw_python_file_free(&file);
     pthread_mutex_unlock(&s_load_mutex);
@@ -1085,6 +1101,18 @@ fail:
     gw_python_file_free(&file);
     pthread_mutex_unlock(&s_load_mutex);
     return NULL;
+}
+
+/* One user of the bridge less (an instance freed, or an instantiation that failed). */
+static void gw_release_bridge(void)
+{
+    pthread_mutex_lock(&s_load_mutex);
+    if (s_bridgeUsers > 0 && --s_bridgeUsers == 0 && s_bridge != NULL) {
+        dlclose(s_bridge);
+        s_bridge = NULL;
+        s_api = NULL;
+    }
+    pthread_mutex_unlock(&s_load_mutex);
 }
 
 /* ------------------------------------------------------------------------ */
@@ -1280,6 +1308,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
             gw_log(gw, fmi2Error, "fmi2Instantiate: the model could not be created");
         }
         gw_instance_free(gw);
+        gw_release_bridge();
         return NULL;
     }
     gw->state = StInstantiated;
@@ -1287,6 +1316,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!gw_registry_add(gw)) {
         gw_log(gw, fmi2Error, "fmi2Instantiate: out of memory");
         gw_instance_free(gw);
+        gw_release_bridge();
         return NULL;
     }
     return gw;
@@ -1302,6 +1332,7 @@ void fmi2FreeInstance(fmi2Component c)
     free(gw->strings);
     gw->strings = NULL;
     gw_instance_free(gw);
+    gw_release_bridge();
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
