@@ -64,6 +64,7 @@ class Host:
                 "instance": (name or b"").hex(),
                 "status": int(status),
                 "message": (message or b"").decode("utf-8", "replace"),
+                "message_hex": (message or b"").hex(),
             }
         )
 
@@ -268,7 +269,14 @@ def scenario_misuse(spec: dict) -> dict:
             ("DoStep", c, 0.0, 0.1, 1),
         ):
             report[step[0]] = host.call(*step)[0]
+        kind, variable, value = spec["fail"]  # an input that makes the next step fail
+        if kind == "Integer":
+            host.call("SetInteger", c, host.refs(variable), 1, (c_int * 1)(value))
+        else:
+            host.call("SetReal", c, host.refs(variable), 1, (c_double * 1)(float(value)))
+        report["failing_step"] = host.call("DoStep", c, 0.1, 0.1, 1)[0]
         report["names"] = sorted({m["instance"] for m in host.logs})
+        report["error_hex"] = [m["message_hex"] for m in host.logs if m["status"] == 3]
         host.free(c)
         report["name_hex"] = name.hex()
         return report
@@ -279,7 +287,12 @@ def scenario_misuse(spec: dict) -> dict:
     if case == "set_string_non_utf8":
         vr = host.refs(spec["variable"])
         report["bad"] = host.call("SetString", c, vr, 1, (c_char_p * 1)(b"caf\xe9 \xff"))
+        report["reset"] = host.call("Reset", c)[0]  # the failure left the instance in Error
         report["null"] = host.call("SetString", c, vr, 1, (c_char_p * 1)(None))
+        host.call("Reset", c)
+        report["good"] = host.call("SetString", c, vr, 1, (c_char_p * 1)(spec["good"].encode()))
+        host.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)
+        host.call("EnterInitializationMode", c)
     elif case in ("get_boolean", "set_boolean"):
         vr = (c_uint * 1)(spec["vr"])
         if case == "get_boolean":
@@ -322,6 +335,13 @@ def scenario_misuse(spec: dict) -> dict:
             ("header_only", good[:40]),
         ):
             report[label] = host.call("DeSerializeFMUstate", c, data, len(data), byref(c_void_p()))
+        # A well-formed header before a corrupt model state: the model's own reader decides.
+        corrupt = good[:40] + bytes(b ^ 0xFF for b in good[40:])
+        state = c_void_p()
+        report["corrupt"] = host.call("DeSerializeFMUstate", c, corrupt, len(corrupt), byref(state))
+        if state.value is not None:
+            report["corrupt_set"] = host.call("SetFMUstate", c, state)
+            host.call("FreeFMUstate", c, byref(state))
         report["good"] = host.call("DeSerializeFMUstate", c, good, len(good), byref(c_void_p()))
     elif case == "after_free":
         host.free(c)
@@ -402,7 +422,108 @@ def scenario_rollback(spec: dict) -> dict:
     return report
 
 
+def _get_string(host: Host, c, name: str) -> bytes:
+    values = (c_char_p * 1)()
+    status, messages = host.call("GetString", c, host.refs(name), 1, values)
+    assert status == 0, messages
+    return values[0]
+
+
+def scenario_protocol(spec: dict) -> dict:
+    """The bridge's protocol details, observed through fmpy's raw calls."""
+    import threading
+
+    report: dict = {}
+    fast = Host(spec["fast"])
+    c = reach(fast, "StepComplete")
+    u = fast.refs("u0", "u1", "u2")
+    y = fast.refs("y0", "y1", "y2")
+    report["set"] = fast.call("SetReal", c, u, 3, (c_double * 3)(1.5, -2.0, 0.25))
+    report["seen_set"] = _get_string(fast, c, "seen").decode()
+    report["step"] = fast.call("DoStep", c, 0.0, 0.1, 1)
+    report["seen_step"] = _get_string(fast, c, "seen").decode()
+    out = (c_double * 3)()
+    report["get"] = fast.call("GetReal", c, y, 3, out)
+    report["y"] = list(out)
+    report["seen_get"] = _get_string(fast, c, "seen").decode()
+    report["fast_input_derivatives"] = fast.call(
+        "SetRealInputDerivatives", c, u, 1, (c_int * 1)(1), (c_double * 1)(0.5)
+    )
+    report["fast_output_derivatives"] = fast.call(
+        "GetRealOutputDerivatives", c, y, 1, (c_int * 1)(1), (c_double * 1)()
+    )
+    fast.free(c)
+
+    full = Host(spec["full"])
+    c = reach(full, "InitializationMode")
+    label = full.refs("label")
+    text = "café ☕ 100%s"
+    report["set_utf8"] = full.call("SetString", c, label, 1, (c_char_p * 1)(text.encode()))
+    two = (c_char_p * 2)()
+    report["get_two"] = full.call("GetString", c, full.refs("label", "label"), 2, two)
+    report["strings"] = [v.decode() for v in two]
+    report["strings_same_buffer"] = bytes(two[0]) == bytes(two[1]) == text.encode()
+    full.call("SetInteger", c, full.refs("k"), 1, (c_int * 1)(5))
+    report["reset"] = full.call("Reset", c)
+    k = (c_int * 1)()
+    full.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)
+    full.call("EnterInitializationMode", c)
+    full.call("GetInteger", c, full.refs("k"), 1, k)
+    report["k_after_reset"] = k[0]
+    full.call("ExitInitializationMode", c)
+    report["full_output_derivatives"] = full.call(
+        "GetRealOutputDerivatives", c, full.refs("y"), 1, (c_int * 1)(1), (c_double * 1)()
+    )
+    full.free(c)
+
+    # Any thread may call, one after the other (the bridge takes the GIL itself).
+    c = full.instantiate()
+    results: list = []
+
+    def run(calls):
+        for call in calls:
+            results.append(call())
+
+    threads = [
+        lambda: full.call("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0)[0],
+        lambda: full.call("EnterInitializationMode", c)[0],
+        lambda: full.call("ExitInitializationMode", c)[0],
+        lambda: full.call("DoStep", c, 0.0, 0.1, 1)[0],
+    ]
+    for call in threads:
+        t = threading.Thread(target=run, args=([call],))
+        t.start()
+        t.join()
+    report["threaded"] = results
+    full.free(c)
+    return report
+
+
+def scenario_reproducer(spec: dict) -> dict:
+    """The issue's reproducer: n instantiate/free cycles of one FMU in one fmpy process, each on
+    a fresh extraction, through fmpy's own methods (freeInstance also unloads the library);
+    then this process exits normally, through the interpreter's own finalisation."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(spec["fmu"])
+    for k in range(spec["n"]):
+        unzip = extract(spec["fmu"], unzipdir=tempfile.mkdtemp(prefix="gwrepro_"))
+        slave = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzip,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=f"agents{k}",
+        )
+        slave.instantiate()
+        slave.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
+    return {"cycles": spec["n"]}
+
+
 SCENARIOS = {
+    "reproducer": scenario_reproducer,
+    "protocol": scenario_protocol,
     "rollback": scenario_rollback,
     "table": scenario_table,
     "sequence": scenario_sequence,

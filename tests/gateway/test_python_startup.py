@@ -14,7 +14,7 @@ import sysconfig
 from pathlib import Path
 
 import pytest
-from conftest import C_HOST_ENV, extract, run_script
+from gwtools import C_HOST_ENV, extract, run_script
 
 MAJOR_MINOR = f"{sys.version_info.major}.{sys.version_info.minor}"
 VERSION = sys.version.split()[0]

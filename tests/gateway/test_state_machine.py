@@ -9,7 +9,7 @@ fresh instance of the GwFull probe for every call.
 from __future__ import annotations
 
 import pytest
-from conftest import run_driver
+from gwtools import run_driver
 
 I, IM, SC, SF, T, E = (
     "Instantiated",

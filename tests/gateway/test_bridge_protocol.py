@@ -1,0 +1,66 @@
+"""The bridge's side of the protocol: fast paths, strings, derivatives, reset, threads, leaks."""
+
+from __future__ import annotations
+
+import pytest
+from gwtools import run_driver
+
+
+@pytest.fixture(scope="module")
+def protocol(probe_fmus, tmp_path_factory) -> dict:
+    spec = {"fast": str(probe_fmus["GwFast"]), "full": str(probe_fmus["GwFull"])}
+    return run_driver("protocol", spec, tmp_path_factory.mktemp("protocol"))
+
+
+def test_fast_paths_get_memoryviews_of_the_hosts_arrays(protocol):
+    assert protocol["set"] == [0, []] and protocol["step"] == [0, []]
+    assert protocol["seen_set"] == "vrs:memoryview:I:True:3 values:memoryview:d:True:3"
+    assert protocol["get"] == [0, []]
+    assert protocol["y"] == [15.0, -20.0, 2.5]
+    assert protocol["seen_get"] == "vrs:memoryview:I:True:3 out:memoryview:d:False:3"
+
+
+def test_a_view_kept_by_the_model_is_released_after_the_call(protocol):
+    assert protocol["seen_step"] == "kept view released"
+
+
+def test_derivatives_without_the_models_methods_are_errors(protocol):
+    status, messages = protocol["fast_input_derivatives"]
+    assert status == 3 and any("does not accept input derivatives" in m for m in messages)
+    status, messages = protocol["fast_output_derivatives"]
+    assert status == 3 and any("no output derivatives" in m for m in messages)
+    assert protocol["full_output_derivatives"] == [0, []]
+
+
+def test_strings_round_trip_as_utf8_and_share_one_buffer_per_call(protocol):
+    assert protocol["set_utf8"] == [0, []] and protocol["get_two"] == [0, []]
+    assert protocol["strings"] == ["café ☕ 100%s"] * 2
+    assert protocol["strings_same_buffer"]
+
+
+def test_reset_makes_a_new_model_object(protocol):
+    assert protocol["reset"] == [0, []]
+    assert protocol["k_after_reset"] == 0  # was set to 5 before fmi2Reset
+
+
+def test_calls_from_other_threads(protocol):
+    assert protocol["threaded"] == [0, 0, 0, 0]
+
+
+def test_instances_leave_nothing_behind(probe_fmus, paper_fmus, tmp_path):
+    """sys.path, the model classes and objects after many instantiations (one extraction)."""
+    fmus = [str(paper_fmus["plant"]), str(paper_fmus["agents"]), str(probe_fmus["GwFull"])]
+    spec = {"fmus": fmus, "n": 40, "warmup": 2, "steps": 2, "fresh": False}
+    report = run_driver(
+        "cycles", {**spec, "classes": ["DpsPlant", "DpsAgents", "GwFull"]}, tmp_path
+    )
+    assert report["sys_path_growth"] == 0
+    assert report["classes"] == 3  # one class per model, imported once
+    assert report["instances"] == 0  # every model object is gone after fmi2FreeInstance
+
+
+def test_fresh_extractions_leave_no_sys_path_entries(paper_fmus, tmp_path):
+    spec = {"fmus": [str(paper_fmus["agents"])], "n": 10, "warmup": 1, "steps": 1, "fresh": True}
+    report = run_driver("cycles", {**spec, "classes": ["DpsAgents"]}, tmp_path)
+    assert report["sys_path_growth"] == 0
+    assert report["classes"] == 1 and report["instances"] == 0
