@@ -34,12 +34,13 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 # Debian packages the tests need: libtbb12 for ecos (ecospy's binaries link libtbb.so.12),
-# unzip for the C host (tests/chost/fmi_host.c).
+# unzip for the C host (tests/chost/fmi_host.c), valgrind for the runtime's memory-safety
+# tests (tests/orchestrator/test_valgrind.py).
 # Quiet when installed; skipped where there is no apt-get.
 sysdeps:
-	@if command -v apt-get >/dev/null 2>&1 && ! (dpkg -s libtbb12 && dpkg -s unzip) >/dev/null 2>&1; then \
+	@if command -v apt-get >/dev/null 2>&1 && ! (dpkg -s libtbb12 && dpkg -s unzip && dpkg -s valgrind) >/dev/null 2>&1; then \
 		SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); \
-		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libtbb12 unzip; \
+		$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq libtbb12 unzip valgrind; \
 	fi
 
 test: fmus lint sysdeps

@@ -25,11 +25,13 @@ from ctypes import (
 )
 from pathlib import Path
 
+_DESCRIPTIONS: dict = {}
+
 
 class Host:
     """One extraction of an FMU, loaded with fmpy; every logged message is kept."""
 
-    def __init__(self, fmu: str, unzip: str | None = None) -> None:
+    def __init__(self, fmu: str, unzip: str | None = None, extracted: bool = False) -> None:
         from fmpy import calloc, extract, free, read_model_description
         from fmpy.fmi2 import (
             FMU2Slave,
@@ -41,8 +43,11 @@ class Host:
         from fmpy.logging import addLoggerProxy
 
         self.unzip = Path(unzip or tempfile.mkdtemp(prefix="gwdriver_"))
-        extract(fmu, unzipdir=str(self.unzip))
-        self.md = read_model_description(fmu)
+        if not extracted:
+            extract(fmu, unzipdir=str(self.unzip))
+        if fmu not in _DESCRIPTIONS:  # fmpy validates it against the schema: read it once
+            _DESCRIPTIONS[fmu] = read_model_description(fmu)
+        self.md = _DESCRIPTIONS[fmu]
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.slave = FMU2Slave(
             guid=self.md.guid,
@@ -91,10 +96,11 @@ class Host:
     def free(self, c) -> None:
         self.slave.fmi2FreeInstance(c)
 
-    def unload(self) -> None:
+    def unload(self, remove: bool = True) -> None:
         """Unload the library (as fmpy's freeInstance does) and remove the extraction."""
         self.slave.freeLibrary()
-        shutil.rmtree(self.unzip, ignore_errors=True)
+        if remove:
+            shutil.rmtree(self.unzip, ignore_errors=True)
 
 
 # ----------------------------------------------------------------------------- state machine
@@ -387,15 +393,25 @@ def scenario_cycles(spec: dict) -> dict:
     real = spec.get("real", {})
     hosts = {} if spec["fresh"] else {f: Host(f) for f in fmus}
     sys_path = len(sys.path)
+    # "copies": {fmu: [folders]}, one fresh extraction per cycle made beforehand by the test.
+    copies = {f: list(folders) for f, folders in spec.get("copies", {}).items()}
     for k in range(spec["warmup"] + spec["n"]):
         if k == spec["warmup"]:
             gc.collect()
             report["rss_kib"].append(_rss_kib())
+        if k == 1 and spec.get("freeze"):
+            # Everything imported by now is kept for good: the full collection the bridge
+            # runs at every fmi2FreeInstance then scans only what the cycles create (under
+            # valgrind that is most of a cycle's time).
+            gc.freeze()
         for f in fmus:
-            host = Host(f) if spec["fresh"] else hosts[f]
+            if copies:
+                host = Host(f, copies[f].pop(), extracted=True)
+            else:
+                host = Host(f) if spec["fresh"] else hosts[f]
             _cycle(host, spec["steps"], real.get(f, []))
             if spec["fresh"]:
-                host.unload()
+                host.unload(remove=not copies)  # the test removes its copies itself
     gc.collect()
     report["rss_kib"].append(_rss_kib())
     report["sys_path_growth"] = len(sys.path) - sys_path
