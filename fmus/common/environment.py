@@ -18,14 +18,25 @@ ENVIRONMENT_FILE = "dps_environment.json"
 
 
 def add_build_environment(resources: Path) -> list[str]:
-    """Add the recorded site directories that exist and are not on sys.path; return them."""
+    """Add the recorded site directories that exist and are not on sys.path; return them.
+
+    They go before this interpreter's own site directories, as in the build's virtual
+    environment: otherwise a C host would import the base interpreter's numpy, not the build's.
+    """
     path = resources / ENVIRONMENT_FILE
     if not path.is_file():
         return []
+    own = set(site.getsitepackages())
+    if site.ENABLE_USER_SITE:
+        own.add(site.getusersitepackages())
     added = []
     for entry in json.loads(path.read_text(encoding="utf-8")).get("site", []):
         if entry not in sys.path and Path(entry).is_dir():
-            site.addsitedir(entry)
+            before = list(sys.path)
+            site.addsitedir(entry)  # the entry, and what its .pth files add, at the end
+            new = [p for p in sys.path if p not in before]
+            at = next((i for i, p in enumerate(before) if p in own), len(before))
+            sys.path[:] = [*before[:at], *new, *before[at:]]
             added.append(entry)
     return added
 

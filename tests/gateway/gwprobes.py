@@ -9,6 +9,9 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+import site
 import sys
 import textwrap
 from pathlib import Path
@@ -142,6 +145,11 @@ INFO_SOURCE = textwrap.dedent(
     import json
     import sys
 
+    try:  # as the project's FMUs do: in a C host, the build's site-packages
+        import fmus.common.environment  # noqa: F401
+    except ImportError:
+        pass
+
     from pythonfmu import Fmi2Causality, Fmi2Slave, Real, String
     from pythonfmu.enums import Fmi2Initial, Fmi2Variability
 
@@ -173,6 +181,12 @@ INFO_SOURCE = textwrap.dedent(
             )
 
         def _info(self):
+            try:
+                import numpy
+
+                numpy_file = numpy.__file__
+            except ImportError:
+                numpy_file = None
             return json.dumps(
                 {
                     "version": sys.version.split()[0],
@@ -182,7 +196,7 @@ INFO_SOURCE = textwrap.dedent(
                     "ignore_environment": sys.flags.ignore_environment,
                     "path": sys.path,
                     "libpython": _libpythons(),
-                    "modules": sorted(m for m in ("numpy", "scipy") if m in sys.modules),
+                    "numpy": numpy_file,
                 }
             )
 
@@ -200,9 +214,15 @@ PROBES = {
 
 
 def build_probe(identifier: str, work: Path) -> Path:
-    """Build the probe `identifier` with pythonfmu, then install the runtime; return the FMU."""
+    """Build the probe `identifier` with pythonfmu, then install the runtime; return the FMU.
+
+    GwInfo also carries the project's `fmus` package and this environment's site directories
+    (resources/dps_environment.json), as the project's FMUs do.
+    """
     from pythonfmu.builder import FmuBuilder
 
+    import fmus
+    from fmus.common.environment import ENVIRONMENT_FILE
     from orchestrator.gateway import install_gateway
 
     module, source = PROBES[identifier]
@@ -210,10 +230,20 @@ def build_probe(identifier: str, work: Path) -> Path:
     src.mkdir(parents=True, exist_ok=True)
     script = src / f"{module}.py"
     script.write_text(source)
+    project_files = []
+    if identifier == "GwInfo":
+        package = work / "fmus"
+        shutil.copytree(
+            Path(fmus.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__")
+        )
+        environment = work / ENVIRONMENT_FILE
+        environment.write_text(json.dumps({"site": site.getsitepackages()}))
+        project_files = [package, environment]
     try:
         fmu = FmuBuilder.build_FMU(
             script,
             dest=work / f"{identifier}.fmu",
+            project_files=project_files,
             canGetAndSetFMUstate=True,
             canSerializeFMUstate=True,
             canInterpolateInputs=True,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import site
 import sys
 import sysconfig
 from pathlib import Path
@@ -155,10 +156,18 @@ def _bundle(resources: Path, with_libpython: bool = True) -> str:
     )
 
 
+def test_the_build_environments_numpy_comes_first_in_a_c_host(probe_fmus, script_host, tmp_path):
+    """Not the base interpreter's: fmus.common.environment puts the build's site-packages first."""
+    info, out = _run(script_host, _prepare(probe_fmus, tmp_path), _env())
+    assert info is not None and info["numpy"] is not None, out
+    assert info["numpy"].startswith(site.getsitepackages()[0] + "/"), info
+
+
 def test_a_standalone_fmu_starts_its_bundle_isolated(probe_fmus, script_host, tmp_path):
     unzipped = _prepare(probe_fmus, tmp_path)
     resources = unzipped[0] / "resources"
     (resources / "dps_python.txt").write_text(_bundle(resources))
+    (resources / "dps_environment.json").unlink()  # a bundle brings its packages itself
     home = tmp_path / "home"
     user_site = home / ".local" / "lib" / f"python{MAJOR_MINOR}" / "site-packages"
     user_site.mkdir(parents=True)
