@@ -25,7 +25,7 @@ FULL_SOURCE = textwrap.dedent(
 
 
     class GwFull(Fmi2Slave):
-        """y = 2 u; mode 1: do_step returns False; mode 2: do_step raises."""
+        """y = 2 u; mode 1: do_step returns False; 2: do_step raises; 3: with a long message."""
 
         def __init__(self, **kwargs):
             super().__init__(**kwargs)
@@ -62,6 +62,8 @@ FULL_SOURCE = textwrap.dedent(
         def do_step(self, current_time, step_size):
             if self.mode == 2:
                 raise RuntimeError("full probe: boom")
+            if self.mode == 3:
+                raise ValueError("long " + "x" * 6000 + " end")
             self.y = 2.0 * self.u
             return self.mode != 1
 

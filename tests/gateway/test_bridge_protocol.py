@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from gwtools import run_driver
+from gwtools import extract, run_driver, run_script
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +41,21 @@ def test_strings_round_trip_as_utf8_and_share_one_buffer_per_call(protocol):
 def test_reset_makes_a_new_model_object(protocol):
     assert protocol["reset"] == [0, []]
     assert protocol["k_after_reset"] == 0  # was set to 5 before fmi2Reset
+
+
+def test_messages_of_any_length_reach_the_host_whole(probe_fmus, script_host, tmp_path):
+    """A long exception text and a long instance name, in a C host (fmpy's logger proxy itself
+    cuts messages at 2 KiB)."""
+    unzipped = extract(probe_fmus["GwFull"], tmp_path / "fmu")
+    mode = str(unzipped[3]["mode"])
+    name = "n" * 5000
+    steps = ["setup", "enter", "exit", "seti", mode, "3", "step", "0", "0.1"]
+    res = run_script(script_host, unzipped, ["inst", name, *steps, "step", "0", "0.1", "free"])
+    out = res.stdout.decode()
+    assert res.returncode == 0, out[-3000:]
+    long_text = f"LOG 3 {name}: fmi2DoStep: ValueError: long " + "x" * 6000 + " end"
+    assert long_text in out
+    assert f"LOG 3 {name}: fmi2DoStep is not allowed in state Error" in out
 
 
 def test_calls_from_other_threads(protocol):

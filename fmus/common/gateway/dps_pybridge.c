@@ -121,18 +121,23 @@ static int br_alive(void)
 __attribute__((format(printf, 4, 5))) static void br_log(DpsSlave *s, fmi2Status status, const char *call,
                                                           const char *fmt, ...)
 {
-    char text[2048];
-    size_t n = strlen(s->name) + strlen(call) + sizeof text + 8;
-    char *message = malloc(n);
+    /* Sized to fit: a message may carry a traceback of any length. */
+    size_t prefix = strlen(s->name) + strlen(call) + 4;
     va_list args;
+    int length;
+    char *message;
     va_start(args, fmt);
-    vsnprintf(text, sizeof text, fmt, args);
+    length = vsnprintf(NULL, 0, fmt, args);
     va_end(args);
+    message = length >= 0 ? malloc(prefix + (size_t)length + 1) : NULL;
     if (message == NULL) {
-        s->log(s->logContext, status, NULL, text);
+        s->log(s->logContext, status, NULL, "(a message could not be formatted: out of memory)");
         return;
     }
-    snprintf(message, n, "%s: %s: %s", s->name, call, text);
+    snprintf(message, prefix + 1, "%s: %s: ", s->name, call);
+    va_start(args, fmt);
+    vsnprintf(message + strlen(message), (size_t)length + 1, fmt, args);
+    va_end(args);
     s->log(s->logContext, status, NULL, message);
     free(message);
 }

@@ -272,14 +272,25 @@ static void gw_emit(GatewayInstance *gw, fmi2Status status, const char *category
 __attribute__((format(printf, 3, 4))) static void gw_log(GatewayInstance *gw, fmi2Status status,
                                                           const char *fmt, ...)
 {
-    char text[GW_MSG_MAX];
-    char message[GW_MSG_MAX + 256];
+    /* Sized to fit: the instance name and the list of what was tried have no fixed bound. */
+    size_t prefix = strlen(gw->instanceName) + 2;
     va_list args;
+    int length;
+    char *message;
     va_start(args, fmt);
-    vsnprintf(text, sizeof text, fmt, args);
+    length = vsnprintf(NULL, 0, fmt, args);
     va_end(args);
-    snprintf(message, sizeof message, "%s: %s", gw->instanceName, text);
+    message = length >= 0 ? malloc(prefix + (size_t)length + 1) : NULL;
+    if (message == NULL) {
+        gw_emit(gw, status, NULL, "(a message could not be formatted: out of memory)");
+        return;
+    }
+    snprintf(message, prefix + 1, "%s: ", gw->instanceName);
+    va_start(args, fmt);
+    vsnprintf(message + prefix, (size_t)length + 1, fmt, args);
+    va_end(args);
     gw_emit(gw, status, NULL, message);
+    free(message);
 }
 
 /* The bridge's logger (DpsLogFn). */
