@@ -405,6 +405,36 @@ def test_missing_compiler_raises(raw_fmu: Path, tmp_path: Path) -> None:
     assert fmu.read_bytes() == raw_fmu.read_bytes()
 
 
+def test_the_bridge_is_cached_per_python_and_rebuilt_for_another(monkeypatch) -> None:
+    from orchestrator import gateway
+
+    monkeypatch.setattr(gateway, "_build_cache", {})
+    first = gateway.build_bridge()
+    assert gateway.build_bridge() is first  # same sources, flags, headers, Python: cached
+    monkeypatch.setattr(sys, "version", sys.version + " (another build)")
+    gateway.build_bridge()
+    assert len(gateway._build_cache) == 2  # the Python is part of the key
+    gateway.build_gateway()
+    monkeypatch.setattr(gateway, "CFLAGS", (*gateway.CFLAGS, "-DDPS_KEY_PROBE"))
+    gateway.build_gateway()
+    assert len(gateway._build_cache) == 4  # so are the flags
+
+
+def test_missing_python_headers_are_a_clear_error(raw_fmu, tmp_path, monkeypatch) -> None:
+    import sysconfig
+
+    from orchestrator import gateway
+
+    monkeypatch.setattr(gateway, "_build_cache", {})
+    paths = dict(sysconfig.get_paths(), include=str(tmp_path / "no-headers"))
+    monkeypatch.setattr(sysconfig, "get_paths", lambda: paths)
+    fmu = tmp_path / raw_fmu.name
+    shutil.copy2(raw_fmu, fmu)
+    with pytest.raises(GatewayBuildError, match=r"C headers are missing .*Python\.h"):
+        install_gateway(fmu)
+    assert fmu.read_bytes() == raw_fmu.read_bytes()
+
+
 def test_compiler_failure_reports_stderr_and_leaves_fmu_alone(
     raw_fmu: Path, tmp_path: Path
 ) -> None:
