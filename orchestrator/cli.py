@@ -7,7 +7,6 @@ whose case failed exits 1.
 
 from __future__ import annotations
 
-import os
 import shutil
 import sys
 from enum import StrEnum
@@ -526,21 +525,8 @@ def invoke(args: list[str] | None = None) -> int:
 
 
 def main() -> None:
-    """Entry point of the console script: `invoke`, then leave with its exit code.
-
-    The process leaves with os._exit once the command has finished and flushed: in a Python
-    host, the exit-time teardown of pythonfmu's libraries has been seen to abort the process
-    ("corrupted double-linked list") after everything was written, turning a finished run
-    into a failed exit code. Everything the commands write is closed (and renamed into place)
-    before this point.
-    """
-    code = invoke()
-    from orchestrator.fmu.extract import remove_extractions
-
-    remove_extractions()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    """Entry point of the console script: `invoke`, then exit with its code."""
+    sys.exit(invoke())
 
 
 if __name__ == "__main__":

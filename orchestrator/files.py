@@ -18,7 +18,7 @@ import secrets
 import stat
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import UsageError
 
@@ -70,6 +70,14 @@ def write_bytes(path: Path, data: bytes) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
+
+
+def write_figure(fig: Any, path: Path, **savefig: Any) -> Path:
+    """Save a matplotlib figure atomically, in the format of the path's suffix; returns it."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **savefig)
+    return path
 
 
 def remove_stale(folder: Path) -> list[Path]:

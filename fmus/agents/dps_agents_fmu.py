@@ -1,6 +1,6 @@
 """The agents FMU: registration only; the model is fmus.agents.model.AgentsModel.
 
-The class line must read `(Fmi2Slave)`: pythonfmu's loader finds the model class with that
+The class line must read `(Fmi2Slave)`: pythonfmu's builder finds the model class with that
 regular expression. `Fmi2Slave` is therefore the project's table-driven slave under that name.
 """
 
@@ -12,7 +12,6 @@ import fmus.common.environment  # noqa: F401
 # isort: split
 
 from fmus.agents.model import AgentsModel
-from fmus.common.slave import SCRIPT_GLOBALS
 from fmus.common.slave import TableSlave as Fmi2Slave
 
 
@@ -20,8 +19,3 @@ class DpsAgents(Fmi2Slave):
     """Mobile actuator–sensor network: m θ'' = f by the guidance law, u = −Γ y over N_i."""
 
     model_class = AgentsModel
-
-
-# pythonfmu's binary runs this script at every instantiation and drops one reference to its
-# globals each time (see fmus.common.slave.SCRIPT_GLOBALS).
-SCRIPT_GLOBALS.append(globals())

@@ -92,16 +92,6 @@ class Var:
         return self.description.format(i=i, j=j)
 
 
-#: Value reference 0 of every model: the old C gateway sets it to 1 around fmi2SetReal to
-#: carry fmi2SetRealInputDerivatives (first time derivatives of inputs).
-INPUT_MODE = "dps_input_mode"
-INTERNAL = (
-    Var(
-        INPUT_MODE, "local", "internal: 1 while the gateway sets input derivatives", type="Integer"
-    ),
-)
-
-
 def param(spec: ParamSpec) -> Var:
     """The parameter variable of a spec (its type from the default)."""
     kind = {float: "Real", int: "Integer", str: "String", bool: "Boolean"}[spec.kind]
@@ -399,7 +389,7 @@ class Model(ABC):
                 self.set_string(vr, [str(value)])
 
     # -- block access by value reference ------------------------------------------------------
-    def _resolve(self, vrs: Any, type_index: int, call: str) -> _Access:
+    def _resolve(self, vrs: Any, type_index: int) -> _Access:
         arr = np.asarray(vrs, dtype=np.int64)
         key = (type_index, arr.tobytes())
         hit = self._access.get(key)
@@ -408,13 +398,14 @@ class Model(ABC):
         layout = self.layout
         bad = (arr < 0) | (arr >= len(layout.elements))
         if bad.any():
-            raise InputError(call, f"value reference {int(arr[bad][0])} does not exist")
+            raise InputError(
+                f"value reference {int(arr[bad][0])}",
+                f"does not exist (this FMU's are 0..{len(layout.elements) - 1})",
+            )
         wrong = layout.vr_type[arr] != type_index
         if wrong.any():
             e = layout.elements[int(arr[wrong][0])]
-            raise InputError(
-                e.name, f"is a {e.var.type} variable, not {TYPES[type_index]} ({call})"
-            )
+            raise InputError(e.name, f"is a {e.var.type} variable, not {TYPES[type_index]}")
         slots = layout.vr_slot[arr]
         elements = [layout.elements[int(v)] for v in arr]
         bases = frozenset(e.var.name for e in elements)
@@ -442,9 +433,9 @@ class Model(ABC):
             self._access[key] = hit
         return hit
 
-    def _check_settable(self, access: _Access, call: str) -> None:
+    def _check_settable(self, access: _Access) -> None:
         if access.first_output is not None:
-            raise InputError(access.first_output, f"is an output and cannot be set ({call})")
+            raise InputError(access.first_output, "is an output and cannot be set")
         if self.initialized and access.first_parameter is not None:
             raise ConfigError(
                 access.first_parameter,
@@ -487,9 +478,8 @@ class Model(ABC):
                 self._fresh = False
 
     def _set(self, vrs: Any, values: Any, type_index: int) -> None:
-        call = _SET_CALLS[type_index]
-        access = self._resolve(vrs, type_index, call)
-        self._check_settable(access, call)
+        access = self._resolve(vrs, type_index)
+        self._check_settable(access)
         if type_index == _STR:
             for slot, v in zip(access.slots, values, strict=True):
                 self.strings[int(slot)] = str(v)
@@ -499,7 +489,7 @@ class Model(ABC):
 
     def get_real(self, vrs: Any) -> np.ndarray:
         """Real values at the value references `vrs` (outputs refreshed first if stale)."""
-        access = self._resolve(vrs, _REAL, "fmi2GetReal")
+        access = self._resolve(vrs, _REAL)
         if access.outputs and not self._fresh:
             self.refresh()
         return self.reals[access.slots]
@@ -510,7 +500,7 @@ class Model(ABC):
 
     def set_real_input_derivatives(self, vrs: Any, values: Any) -> None:
         """First time derivatives of Real inputs, for the next step only."""
-        access = self._resolve(vrs, _REAL, "fmi2SetRealInputDerivatives")
+        access = self._resolve(vrs, _REAL)
         ok = self._accepts_rate[access.slots]
         if not ok.all():
             e = self.layout.elements[int(np.asarray(vrs)[~ok][0])]
@@ -519,7 +509,7 @@ class Model(ABC):
 
     def get_integer(self, vrs: Any) -> np.ndarray:
         """Integer values."""
-        return self.ints[self._resolve(vrs, _INT, "fmi2GetInteger").slots]
+        return self.ints[self._resolve(vrs, _INT).slots]
 
     def set_integer(self, vrs: Any, values: Any) -> None:
         """Set Integer parameters or locals."""
@@ -527,7 +517,7 @@ class Model(ABC):
 
     def get_boolean(self, vrs: Any) -> np.ndarray:
         """Boolean values."""
-        return self.bools[self._resolve(vrs, _BOOL, "fmi2GetBoolean").slots]
+        return self.bools[self._resolve(vrs, _BOOL).slots]
 
     def set_boolean(self, vrs: Any, values: Any) -> None:
         """Set Boolean parameters."""
@@ -535,7 +525,7 @@ class Model(ABC):
 
     def get_string(self, vrs: Any) -> list[str]:
         """String values."""
-        return [self.strings[int(s)] for s in self._resolve(vrs, _STR, "fmi2GetString").slots]
+        return [self.strings[int(s)] for s in self._resolve(vrs, _STR).slots]
 
     def set_string(self, vrs: Any, values: Sequence[str]) -> None:
         """Set String parameters."""
@@ -714,4 +704,3 @@ class Model(ABC):
 
 
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}
-_SET_CALLS = tuple(f"fmi2Set{t}" for t in TYPES)

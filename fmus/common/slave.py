@@ -5,10 +5,12 @@ one pythonfmu variable per element of the model's table, in value-reference orde
 every get and set on whole blocks through the model (fmus/common/model.py), and writes the
 table's units and direct dependencies into the modelDescription. It has no numerics.
 
-pythonfmu turns any Python exception into fmi2Fatal. Here every entry point catches its
-failures, logs them with status fmi2Error and returns normally; the project's C gateway (the
-FMU's real binary, see `gateway/`) returns the worst status logged during a call, so the host
-sees fmi2Error with a readable message, and the instance stays usable for fmi2Reset/FreeInstance.
+Every entry point catches its failures, logs them with status fmi2Error and returns normally;
+the FMU's runtime (`gateway/`: a C gateway and a Python bridge, which replace pythonfmu's
+binary) returns the worst status logged during a call, so the host sees fmi2Error with a
+readable message naming the variable and its bound, and the instance stays usable for
+fmi2Reset or fmi2SetFMUstate. The runtime's fast paths (`get_real_into`, `set_real_from`)
+read and write the host's arrays in place.
 """
 
 from __future__ import annotations
@@ -25,11 +27,12 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from fmus.common.errors import ConfigError, InputError
-from fmus.common.model import INPUT_MODE, Layout, Model
 from fmus.common.state import FmuStateError, state_from_bytes, state_to_bytes
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+
+    from fmus.common.model import Layout, Model
 
 #: Written into every FMU's resources by the build: the sizes fixed at build time.
 BUILD_FILE = "dps_build.json"
@@ -52,15 +55,6 @@ UNITS: dict[str, dict[str, int]] = {
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
-
-
-#: pythonfmu 0.7.0's binary executes the model script again at every fmi2Instantiate, in the
-#: module's globals, and then Py_DECREFs those globals although PyModule_GetDict lent them
-#: (src/pythonfmu/PySlaveInstance.cpp, findClass). Each script therefore appends its globals
-#: here every time it runs, giving back the reference the binary takes away; otherwise the
-#: module's dict is freed after a few instantiations and the host crashes. (The project's own
-#: gateway, which replaces that binary, does not need it.)
-SCRIPT_GLOBALS: list[dict[str, Any]] = []
 
 
 def build_sizes(resources: str | None) -> dict[str, int]:
@@ -111,7 +105,6 @@ class TableSlave(Fmi2Slave):
         self.error: str | None = None
         self.model = self.model_class(build_sizes(resources), Path(resources or "."))
         register_table(self, self.model.layout)
-        self._mode_vr = np.array([self.model.layout.by_name[INPUT_MODE].vr])
 
     # -- model description --------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
@@ -227,15 +220,26 @@ class TableSlave(Fmi2Slave):
 
         return bool(self._guard("fmi2DoStep", run, False))
 
-    @property
-    def _input_mode(self) -> bool:
-        return bool(self.model.get_integer(self._mode_vr)[0])
-
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        if self._input_mode:
-            self.set_real_input_derivatives(vrs, [1] * len(vrs), values)
-        else:
-            self._guard("fmi2SetReal", lambda: self.model.set_real(vrs, values))
+        self._guard("fmi2SetReal", lambda: self.model.set_real(vrs, values))
+
+    def set_real_from(self, vrs: memoryview, values: memoryview) -> None:
+        """fmi2SetReal from the host's arrays (the runtime's fast path: no lists built)."""
+        self._guard(
+            "fmi2SetReal",
+            lambda: self.model.set_real(np.asarray(vrs), np.asarray(values)),
+        )
+
+    def get_real_into(self, vrs: memoryview, out: memoryview) -> None:
+        """fmi2GetReal into the host's array (the runtime's fast path); NaN on failure."""
+        target = np.asarray(out)
+
+        def run() -> bool:
+            target[:] = self.model.get_real(np.asarray(vrs))
+            return True
+
+        if self._guard("fmi2GetReal", run) is None:
+            target[:] = np.nan
 
     def set_real_input_derivatives(
         self, vrs: list[int], orders: list[int], values: list[float]

@@ -1,6 +1,6 @@
 """The plant FMU: registration only; the model is fmus.plant.model.PlantModel.
 
-The class line must read `(Fmi2Slave)`: pythonfmu's loader finds the model class with that
+The class line must read `(Fmi2Slave)`: pythonfmu's builder finds the model class with that
 regular expression. `Fmi2Slave` is therefore the project's table-driven slave under that name.
 """
 
@@ -11,7 +11,6 @@ import fmus.common.environment  # noqa: F401
 
 # isort: split
 
-from fmus.common.slave import SCRIPT_GLOBALS
 from fmus.common.slave import TableSlave as Fmi2Slave
 from fmus.plant.model import PlantModel
 
@@ -20,8 +19,3 @@ class DpsPlant(Fmi2Slave):
     """Delayed 1-D reaction–diffusion plant with n moving box actuators/sensors."""
 
     model_class = PlantModel
-
-
-# pythonfmu's binary runs this script at every instantiation and drops one reference to its
-# globals each time (see fmus.common.slave.SCRIPT_GLOBALS).
-SCRIPT_GLOBALS.append(globals())

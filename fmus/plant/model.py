@@ -9,7 +9,7 @@ import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.common.errors import ConfigError
-from fmus.common.model import INTERNAL, Dep, Model, Var, params
+from fmus.common.model import Dep, Model, Var, params
 from fmus.common.paper import paper_positions
 from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
@@ -21,7 +21,6 @@ if TYPE_CHECKING:
 _AGENT = ("n",)
 
 VARIABLES: tuple[Var, ...] = (
-    *INTERNAL,
     *params(PLANT_PARAMETERS),
     Var(
         "theta", "input", "position theta_i [m] (agent {i})", "m", shape=_AGENT,

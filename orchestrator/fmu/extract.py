@@ -1,10 +1,10 @@
 """Extracting FMUs: safely, and once per process.
 
 `unpack` refuses an archive whose members would land outside the folder (absolute paths, `..`)
-or are links, devices or FIFOs, instead of following them. The FMUs' binaries are never
-unloaded once loaded, so every fresh extraction maps more copies of them into the process: a
-run, a sweep worker and the tests take their folders from `extracted`, one per FMU and
-process. Each process extracts into `dps_fmus_<pid>_…` in the temporary folder (or a dask
+or are links, devices or FIFOs, instead of following them. Extracting costs time (and each
+fresh extraction's runtime is loaded anew, though it leaves almost nothing behind when freed:
+benchmarks/runtime_memory.py), so a run, a sweep worker and the tests take their folders from
+`extracted`, one per FMU and process. Each process extracts into `dps_fmus_<pid>_…` in the temporary folder (or a dask
 worker's local directory); folders left by processes that were killed are removed the next
 time one starts.
 """

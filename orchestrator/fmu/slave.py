@@ -97,6 +97,9 @@ class FmuSlave:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.n_agents = len(self.names("theta"))
         self._vrs: dict[tuple[str, ...], list[int]] = {}
+        # FMI 2.0 allows fmi2Terminate only once initialised and not after an error (the
+        # runtime refuses it otherwise): free alone is the way out then.
+        self._terminable = False
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _DISPATCH
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
@@ -146,8 +149,10 @@ class FmuSlave:
         try:
             return fn()
         except FMICallException as exc:
+            self._terminable = False
             raise FmuError(self.name, name, int(exc.status), self.messages_since_mark()) from exc
         except Exception as exc:  # fmpy raises a bare Exception when fmi2Instantiate returns NULL
+            self._terminable = False
             raise FmuError(self.name, name, 3, self.messages_since_mark() or [str(exc)]) from exc
         finally:
             self.call_seconds += time.perf_counter() - t0
@@ -205,6 +210,7 @@ class FmuSlave:
 
     def exit_initialization(self) -> None:
         self.call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+        self._terminable = True
 
     def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None:
         refs = self._refs(names)
@@ -227,9 +233,11 @@ class FmuSlave:
         self.call("fmi2DoStep", lambda: self.slave.doStep(t, h))
 
     def finish(self) -> None:
-        """fmi2Terminate, then free the instance (even when terminate fails)."""
+        """fmi2Terminate where FMI allows it, then free the instance (even when terminate
+        fails)."""
         try:
-            self.call("fmi2Terminate", self.slave.terminate)
+            if self._terminable:
+                self.call("fmi2Terminate", self.slave.terminate)
         finally:
             self.free()
 

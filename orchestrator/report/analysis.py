@@ -23,7 +23,7 @@ from scipy.special import lambertw
 
 from fmus.plant.delay import ConstantDelay
 from fmus.plant.space import box_load, mass_and_stiffness
-from orchestrator.files import write_text
+from orchestrator.files import write_figure, write_text
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -184,8 +184,7 @@ def draw_certificate(cert: Certificate, path: Path) -> Path:
     ax2.grid(alpha=0.3)
     fig.suptitle("Theorem 1 along the trajectory")
     fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return write_figure(fig, path)
 
 
 def draw_decay_map(
@@ -214,8 +213,7 @@ def draw_decay_map(
     ax.set_title("Decay rate of the frozen-position closed loop")
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    return path
+    return write_figure(fig, path)
 
 
 def analyze_case(

@@ -30,7 +30,7 @@ from matplotlib.ticker import MaxNLocator
 from matplotlib.transforms import blended_transform_factory
 
 from orchestrator.config.report import Report
-from orchestrator.files import atomic_path
+from orchestrator.files import atomic_path, write_figure
 
 if TYPE_CHECKING:
     from collections.abc import Mapping, Sequence
@@ -117,9 +117,7 @@ def _new_figure(width: float, height: float) -> Figure:
 
 def _save(fig: Figure, path: Path) -> Path:
     """Write the figure as PNG, atomically, and return its path."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
-    return path
+    return write_figure(fig, path, dpi=DPI)
 
 
 def surface_azimuth(results: np.ndarray, l: float) -> float:

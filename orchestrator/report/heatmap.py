@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from orchestrator.config.sweep import COSTS, Param, format_value, short_value
+from orchestrator.files import write_figure
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -242,6 +243,4 @@ def draw_heatmap(sweep: Sweep, rows: list[Row], cost: str, path: Path) -> Path |
     width = max(40, int(fig.get_size_inches()[0] * 13))
     subtitle = _describe(best, cost, width) if best is not None else "no run succeeded"
     fig.suptitle(f"sweep {sweep.name}: {COSTS[cost]}\n{subtitle}", fontsize=9.5)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return write_figure(fig, path, dpi=DPI)

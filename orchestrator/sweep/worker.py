@@ -2,9 +2,7 @@
 
 A task carries FMU *paths*, never FMU objects. Each worker process extracts each FMU the first
 time it needs it and keeps the folder for the rest of its life (keyed by path and mtime, so a
-rebuilt FMU is extracted again). This matters beyond the seconds saved: the C gateway and
-pythonfmu's binary are never unloaded once loaded, so extracting every run into a fresh folder
-would map two more copies of them into the process per run.
+rebuilt FMU is extracted again): the seconds of unzipping and loading are paid once.
 """
 
 from __future__ import annotations

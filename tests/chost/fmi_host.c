@@ -1,6 +1,7 @@
 /*
  * A minimal FMI 2.0 co-simulation host in C, used by the tests to show that the FMUs run in a
- * process where no Python runs: it unzips each FMU (with the unzip command), dlopens its binary
+ * process where no Python runs: it unzips each FMU (the unzip program, run with fork/execvp and
+ * no shell, so no path is ever interpreted as a command), dlopens its binary
  * with RTLD_LOCAL as FMIL, OMSimulator and libcosim do, and runs the full call sequence with a
  * Gauss-Seidel master like the project's (no input derivatives), checking every status.
  *
@@ -14,10 +15,14 @@
  * FMU NAMEs must be "plant" and "agents".
  */
 #include <dlfcn.h>
+#include <errno.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -111,12 +116,30 @@ static void *sym(Fmu *f, const char *name)
     return p;
 }
 
+/* unzip -q -o ARCHIVE -d DIR as a child process: the paths are arguments, never shell text.
+ * "--" is not needed: unzip takes the archive as the first operand after its options. */
+static void unzip(const Fmu *f)
+{
+    char *const argv[] = {"unzip", "-q", "-o", (char *)f->path, "-d", (char *)f->dir, NULL};
+    int status = 0;
+    pid_t pid = fork();
+    if (pid < 0) die("%s: fork failed: %s", f->name, strerror(errno));
+    if (pid == 0) {
+        execvp(argv[0], argv);
+        fprintf(stderr, "fmi_host: cannot run unzip: %s\n", strerror(errno));
+        _exit(127);
+    }
+    while (waitpid(pid, &status, 0) < 0) {
+        if (errno != EINTR) die("%s: waitpid failed: %s", f->name, strerror(errno));
+    }
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+        die("%s: unzip of '%s' into '%s' failed (status %d)", f->name, f->path, f->dir, status);
+}
+
 static void load(Fmu *f)
 {
-    char cmd[9000];
     char so[8192];
-    snprintf(cmd, sizeof cmd, "unzip -q -o '%s' -d '%s'", f->path, f->dir);
-    if (system(cmd) != 0) die("%s: unzip failed: %s", f->name, cmd);
+    unzip(f);
     snprintf(so, sizeof so, "%s/binaries/linux64/%s.so", f->dir, f->mi);
     f->lib = dlopen(so, RTLD_NOW | RTLD_LOCAL);
     if (f->lib == NULL) die("%s: dlopen failed: %s", f->name, dlerror());

@@ -137,25 +137,23 @@ def test_c_host_matches_the_fmpy_master(c_host, paper_fmus, tmp_path, case_name)
     assert worst <= 1e-12
 
 
-def test_c_host_reports_a_missing_python_clearly(c_host, paper_fmus, tmp_path):
-    """With the recorded libpython gone, the gateway says what the FMU needs."""
-    import zipfile
-
-    broken = tmp_path / "DpsPlant.fmu"
-    with zipfile.ZipFile(paper_fmus["plant"]) as src, zipfile.ZipFile(broken, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "resources/dps_python.txt":
-                data = b"libpython=/nonexistent/libpython3.11.so.1.0\nhome=/nonexistent\n"
-            dst.writestr(item, data)
-    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    plan = write_plan(
-        sc.case("fixed"), {"plant": broken, "agents": paper_fmus["agents"]}, tmp_path, 0.1, 0.01
-    )
-    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root")}
+def test_c_host_paths_are_never_shell_text(c_host, paper_fmus, tmp_path):
+    """Defect 8 of the hardening issue: FMU and extraction paths holding quotes, `$( )` and `;`
+    reach unzip as arguments, so nothing they spell is run."""
+    hostile = tmp_path / "q'$(touch${IFS}PWNED)';touch${IFS}PWNED2;'q"
+    hostile.mkdir()
+    fmus = {}
+    for name, path in paper_fmus.items():
+        fmus[name] = hostile / path.name
+        shutil.copyfile(path, fmus[name])
+    case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
+    case = dataclasses.replace(case, master=dataclasses.replace(case.master, stop_time=0.05))
+    plan = write_plan(case, fmus, hostile, 0.05, case.master.step)
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"), "LANG": "C.UTF-8"}
     res = subprocess.run(
-        [str(c_host), str(plan)], env=env, capture_output=True, text=True, timeout=120
+        [str(c_host), str(plan)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
     )
-    assert res.returncode != 0
-    assert "needs the Python it was built with, /nonexistent/libpython3.11.so.1.0" in res.stderr
-    assert "pythonfmu deploy" in res.stderr
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
+    assert "5 steps done" in res.stdout
+    assert not list(tmp_path.rglob("PWNED*")), "a path was run as a shell command"
+    assert (hostile / "plant" / "modelDescription.xml").is_file()

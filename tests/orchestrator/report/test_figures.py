@@ -1,4 +1,4 @@
-"""Tests for orchestrator.figures on a synthetic run directory with analytic fields."""
+"""Tests for orchestrator.report.figures on a synthetic run directory with analytic fields."""
 
 from __future__ import annotations
 
