@@ -77,11 +77,14 @@ def time_core(n_cells: int, steps: int, repeats: int) -> tuple[float, int]:
     return best_per_step(block, steps, repeats), core.history_nbytes
 
 
-def time_kernel(n_cells: int, steps: int, repeats: int) -> float:
-    """Two pre-factored tridiagonal solves per internal step (sparse LU of M − D·dt·A)."""
-    cfg = PlantConfig(n_cells=n_cells, dt_max=DEFAULT.dt_max)
-    m_internal = max(1, math.ceil(H / cfg.dt_max - 1e-9))
-    dt = H / m_internal
+def time_kernel(
+    n_cells: int, steps: int, repeats: int, dt_max: float = DEFAULT.dt_max, h: float = H
+) -> float:
+    """Seconds per communication step h of two pre-factored tridiagonal solves per internal
+    step (sparse LU of M − D·dt·A, dt = h / ⌈h / dt_max⌉)."""
+    cfg = PlantConfig(n_cells=n_cells, dt_max=dt_max)
+    m_internal = max(1, math.ceil(h / cfg.dt_max - 1e-9))
+    dt = h / m_internal
     m, s = mass_and_stiffness(cfg.n_unknowns, cfg.dx)
     lu = spla.splu((m - (_D * dt) * (-cfg.a1 * s + cfg.a2 * m)).tocsc())
     b = np.random.default_rng(0).normal(size=cfg.n_unknowns)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shutil
 import sys
+import time
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -172,13 +173,16 @@ def run(
                 highlight=False,
             )
 
+    t0 = time.perf_counter()
     runs = run_scenario(
         sc, case or None, engine, out_dir, fmu_dir=fmus, sink=_sink(verbose), on_case=report
     )
     summary = summary_dict(sc.name, engine, runs, sc.report)
     write_summary(out_dir, summary)
+    t_cases = time.perf_counter() - t0
+    drawing: dict[str, float] = {}
     if figures:
-        from orchestrator.report.figures import draw_figures
+        from orchestrator.report.figures import GIF_NAME, draw_figures
 
         first = runs[0].case
         drawn = draw_figures(
@@ -187,8 +191,17 @@ def run(
             report=sc.report,
             l=first.plant["l"],
             eps=first.plant["eps"],
+            seconds=drawing,
         )
         console.print(f"figures: {len(drawn)} written to {escape(str(out_dir / 'figures'))}")
+        total = time.perf_counter() - t0
+        t_figures = sum(drawing.values())
+        t_gif = drawing.get(GIF_NAME, 0.0)
+        console.print(
+            f"time: {total:.1f} s: cases and summary {t_cases:.1f} s, figures {t_figures:.1f} s "
+            f"({t_figures / total:.0%} of it; the GIF {t_gif:.1f} s, {t_gif / total:.0%})",
+            highlight=False,
+        )
     console.print(summary_table(summary))
     console.print(escape(summary["claims"]["verdict"]), highlight=False)
     console.print(f"results: {escape(str(out_dir))} (full table in summary.md)")
@@ -213,7 +226,9 @@ def readme(
     pngs = sorted((run_dir / "figures").glob("*.png"))
     for p in pngs:
         shutil.copy2(p, images / p.name)
-    gif = run_dir / "figures" / "agents.gif"
+    from orchestrator.report.figures import GIF_NAME
+
+    gif = run_dir / "figures" / GIF_NAME
     if gif.is_file():
         shutil.copy2(gif, images / gif.name)
     rel = (

@@ -65,6 +65,13 @@ def build_sizes(resources: str | None) -> dict[str, int]:
     return {"n": int(info["n"]), "K": int(info["K"])}
 
 
+def _by_block(*_: object) -> None:
+    """pythonfmu's per-variable getter and setter, never called: TableSlave reads and writes
+    whole blocks. Given explicitly, so pythonfmu adds no closures over the slave (a reference
+    cycle that kept every freed instance alive until the next full garbage collection)."""
+    raise AssertionError("TableSlave reads and writes whole blocks of value references")
+
+
 def register_table(slave: Fmi2Slave, layout: Layout) -> None:
     """Register every element of the layout with pythonfmu, in value-reference order."""
     for e in layout.elements:
@@ -81,6 +88,8 @@ def register_table(slave: Fmi2Slave, layout: Layout) -> None:
                 variability=_VARIABILITY[var.variability],
                 initial=initial,
                 description=var.element_description(e.index),
+                getter=_by_block,
+                setter=_by_block,
             )
         )
         # pythonfmu numbers variables in registration order: it must be the table's.

@@ -119,9 +119,11 @@ class PlantCore:
         self._zeros = np.zeros(cfg.n_agents)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
-        # Every point value an output needs, in one interpolation: θ − ε, θ + ε, the profile.
-        self._probe = np.empty(2 * cfg.n_agents + cfg.n_profile)
-        self._probe[2 * cfg.n_agents :] = self.profile_x
+        # The box edges θ − ε, θ + ε: the outputs that move with θ.
+        self._probe = np.empty(2 * cfg.n_agents)
+        # What the outputs need of the current field alone (its cumulative sums, ‖w‖ and the
+        # profile), made once per state: a θ set between steps only re-reads the boxes.
+        self._per_state: tuple[np.ndarray, float, np.ndarray] | None = None
 
     # -- state ------------------------------------------------------------------------------
     @property
@@ -183,7 +185,7 @@ class PlantCore:
                 f"holds coefficients of shape {rows.shape}, not (·, {self.cfg.n_unknowns})",
             )
         self._buffer.restore(np.asarray(snap["times"], dtype=float), rows)
-        self._full = None
+        self._full = self._per_state = None
         self.theta_box = np.asarray(snap["theta_box"], dtype=float).copy()
         self._outside_reported = {int(i) for i in snap["outside_reported"]}
 
@@ -234,7 +236,7 @@ class PlantCore:
             kj = None if known is None else known[2 * j : 2 * j + 2]
             c1 = self._tr_bdf2(st, times[2 * j : 2 * j + 3], td[2 * j : 2 * j + 3], kj)
             self._buffer.push(times[2 * j + 2], c1)
-        self._full = None
+        self._full = self._per_state = None
         end = theta + theta_dot * h
         if end.min() < 0.0 or end.max() > self.cfg.l:
             warnings += self._outside_warnings(end)
@@ -377,27 +379,26 @@ class PlantCore:
     def outputs(self) -> PlantOutputs:
         """y, w(θ ∓ ε), ‖w‖ and the profile, at the current boxes θ_box."""
         full = self._nodal()
+        if self._per_state is None:
+            c = self._buffer.latest
+            norm2 = float(np.einsum("k,k,k->", self._norm_weights, c, c))
+            profile = probe_field(full, self.dx, self.profile_x)[0]
+            self._per_state = (np.cumsum(full), math.sqrt(max(0.0, norm2)), profile)
+        sums, w_norm, w_profile = self._per_state
         eps, n = self.cfg.eps, self.cfg.n_agents
         probe = self._probe
         np.subtract(self.theta_box, eps, out=probe[:n])
-        np.add(self.theta_box, eps, out=probe[n : 2 * n])
+        np.add(self.theta_box, eps, out=probe[n:])
         exact = self.cfg.sensor == "exact"
-        vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0)
-        w_minus, w_plus = vals[:n], vals[n : 2 * n]
+        vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0, sums)
+        w_minus, w_plus = vals[:n], vals[n:]
         # y = ∫_{θ−ε}^{θ+ε} w_h from the integrals to both edges, or the two-point rule.
         if exact:
             assert integrals is not None
             y = integrals[n:] - integrals[:n]
         else:
             y = eps * (w_minus + w_plus)
-        c = self._buffer.latest
-        return PlantOutputs(
-            y=y,
-            w_minus=w_minus,
-            w_plus=w_plus,
-            w_norm=math.sqrt(max(0.0, float(np.einsum("k,k,k->", self._norm_weights, c, c)))),
-            w_profile=vals[2 * n :],
-        )
+        return PlantOutputs(y=y, w_minus=w_minus, w_plus=w_plus, w_norm=w_norm, w_profile=w_profile)
 
     # -- checks --------------------------------------------------------------------------------
     def _check(self, key: str, values: np.ndarray) -> np.ndarray:

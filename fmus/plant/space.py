@@ -134,10 +134,15 @@ def nodal_interpolation(full: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarr
 
 
 def probe_field(
-    full: np.ndarray, dx: float, xs: np.ndarray, n_integrals: int = 0
+    full: np.ndarray,
+    dx: float,
+    xs: np.ndarray,
+    n_integrals: int = 0,
+    sums: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """(w_h(xs), ∫_0^{x} w_h for the first n_integrals points x of xs), both exact for the P1
     field whose nodal values at 0..N are `full` (zeros at the ends; w_h = 0 beyond [0, l]).
+    `sums` is cumsum(full) when the caller has it already.
 
     With x in cell j, f = x/dx − j: w_h(x) = w_j + f·(w_{j+1} − w_j) and, with the trapezoid
     sums I_j = ∫_0^{x_j} w_h, ∫_0^x w_h = I_j + dx·f·(w_j + f/2·(w_{j+1} − w_j)). A box reading
@@ -153,7 +158,8 @@ def probe_field(
     if not n_integrals:
         return values, None
     # I_j = dx·Σ_{i<j} (w_i + w_{i+1})/2 = dx·(S_j − w_j/2), S = cumsum(w), as w_0 = 0.
-    sums = np.cumsum(full)
+    if sums is None:
+        sums = np.cumsum(full)
     k, fk, wk = j[:n_integrals], f[:n_integrals], wj[:n_integrals]
     integrals = dx * (sums[k] - 0.5 * wk + fk * (wk + 0.5 * fk * dw[:n_integrals]))
     return values, integrals

@@ -2,7 +2,10 @@
 by name, keeps its log, and answers the master's Slave calls.
 
 Value references are looked up once per list of names; every FMI call goes through `call`,
-which turns a failure into an FmuError carrying the FMU's own messages for that call.
+which turns a failure into an FmuError carrying the FMU's own messages for that call. The
+master's per-step calls (`get`, `set`, `set_rates`, `do_step`) skip fmpy's per-call wrappers:
+each list of names gets its value-reference array and a value buffer once (`_Block`), and the
+FMI function is called on them directly, with the same status check.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ import itertools
 import shutil
 import time
 from collections.abc import Callable, Mapping
-from ctypes import byref, c_void_p
+from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -49,6 +52,24 @@ _DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
 
 class FmuError(CoSimError):
     """An FMI call failed; carries the status and the FMU's own log messages for that call."""
+
+
+#: fmi2Warning: worse than this is a failure (as fmpy counts it).
+_WARNING = 1
+
+
+class _Block:
+    """One list of Real variables as the FMI calls take it: the value references, a value
+    buffer (viewed as a numpy array) and, for input derivatives, the orders (all 1)."""
+
+    __slots__ = ("n", "orders", "values", "view", "vrs")
+
+    def __init__(self, refs: list[int]) -> None:
+        self.n = len(refs)
+        self.vrs = (c_uint * self.n)(*refs)
+        self.values = (c_double * self.n)()
+        self.view = np.ctypeslib.as_array(self.values)
+        self.orders = (c_int * self.n)(*([1] * self.n))
 
 
 @dataclass(frozen=True)
@@ -97,6 +118,7 @@ class FmuSlave:
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.n_agents = len(self.names("theta"))
         self._vrs: dict[tuple[str, ...], list[int]] = {}
+        self._blocks: dict[tuple[str, ...], _Block] = {}
         # FMI 2.0 allows fmi2Terminate only once initialised and not after an error (the
         # runtime refuses it otherwise): free alone is the way out then.
         self._terminable = False
@@ -125,6 +147,12 @@ class FmuSlave:
         except BaseException:
             self._release()
             raise
+        dll = self.slave.dll  # fmpy has given these their argument types
+        self._get_real = dll.fmi2GetReal
+        self._set_real = dll.fmi2SetReal
+        self._set_rates = dll.fmi2SetRealInputDerivatives
+        self._do_step = dll.fmi2DoStep
+        self._component = self.slave.component
 
     # -- the log --------------------------------------------------------------------------------
     def _on_log(self, instance, status, category, message) -> None:
@@ -174,6 +202,22 @@ class FmuSlave:
             refs = self._vrs[names] = [self.vr[n] for n in names]
         return refs
 
+    def _block(self, names: tuple[str, ...]) -> _Block:
+        block = self._blocks.get(names)
+        if block is None:
+            block = self._blocks[names] = _Block(self._refs(names))
+        return block
+
+    def _raw(self, name: str, fn: Any, *args: Any) -> None:
+        """Call an FMI function directly; a status worse than fmi2Warning raises FmuError."""
+        self._mark = len(self.log)
+        t0 = time.perf_counter()
+        status = fn(self._component, *args)
+        self.call_seconds += time.perf_counter() - t0
+        if status > _WARNING:
+            self._terminable = False
+            raise FmuError(self.name, name, int(status), self.messages_since_mark())
+
     # -- typed access by name ---------------------------------------------------------------------
     def set_values(self, values: Mapping[str, Any]) -> None:
         """Set variables by name, one call per FMI type."""
@@ -213,24 +257,29 @@ class FmuSlave:
         self._terminable = True
 
     def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None:
-        refs = self._refs(names)
-        vals = [float(v) for v in values]
-        self.call("fmi2SetReal", lambda: self.slave.setReal(refs, vals))
+        block = self._block(names)
+        block.view[:] = values
+        self._raw("fmi2SetReal", self._set_real, block.vrs, block.n, block.values)
 
     def get(self, names: tuple[str, ...]) -> np.ndarray:
-        refs = self._refs(names)
-        return np.array(self.call("fmi2GetReal", lambda: self.slave.getReal(refs)))
+        block = self._block(names)
+        self._raw("fmi2GetReal", self._get_real, block.vrs, block.n, block.values)
+        return block.view.copy()
 
     def set_rates(self, names: tuple[str, ...], values: np.ndarray) -> None:
-        refs = self._refs(names)
-        vals = [float(v) for v in values]
-        self.call(
+        block = self._block(names)
+        block.view[:] = values
+        self._raw(
             "fmi2SetRealInputDerivatives",
-            lambda: self.slave.setRealInputDerivatives(refs, [1] * len(refs), vals),
+            self._set_rates,
+            block.vrs,
+            block.n,
+            block.orders,
+            block.values,
         )
 
     def do_step(self, t: float, h: float) -> None:
-        self.call("fmi2DoStep", lambda: self.slave.doStep(t, h))
+        self._raw("fmi2DoStep", self._do_step, t, h, 1)
 
     def finish(self) -> None:
         """fmi2Terminate where FMI allows it, then free the instance (even when terminate

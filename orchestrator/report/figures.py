@@ -17,12 +17,14 @@ from __future__ import annotations
 import json
 import logging
 import re
+import time
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import PIL.Image
 from fmpy.util import read_csv
-from matplotlib.animation import PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -33,7 +35,7 @@ from orchestrator.config.report import Report
 from orchestrator.files import atomic_path, write_figure
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping, Sequence
+    from collections.abc import Callable, Mapping, Sequence
 
     from matplotlib.axes import Axes
 
@@ -44,6 +46,7 @@ MAX_SURFACE_TIMES = 150
 MAX_SURFACE_POINTS = 81
 GIF_FRAMES = 90
 GIF_FPS = 15
+GIF_NAME = "agents.gif"
 AGENT_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive")
 TIME_COLOURS = ("black", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
 
@@ -170,6 +173,12 @@ def draw_surface(
     ax.set_box_aspect(None, zoom=0.9)
     ax.set_title(title)
     return _save(fig, path)
+
+
+def _draw_surface_at(
+    results: np.ndarray, path: Path, *, title: str, l: float, azim: float
+) -> Path | None:
+    return draw_surface(results, path, title, l, azim)
 
 
 def draw_norms(cases: dict[str, np.ndarray], path: Path, report: Report) -> Path | None:
@@ -340,19 +349,42 @@ def draw_gif(results: np.ndarray, path: Path, l: float, eps: float, label: str) 
         ax.legend(loc="upper right", fontsize=8)
     title = ax.set_title(f"{label}, t = {t[frames[-1]]:5.2f} s")
     # Lay out once with the widest title, then freeze it: re-running the layout per frame
-    # would double the drawing time and make the axes jitter.
-    fig.canvas.draw()
+    # would make the axes jitter. The axes, ticks and legend are drawn once; each frame
+    # restores that background and draws only what moves (blitting), then all frames share
+    # the first frame's palette (no flicker between frames, and one quantisation to learn).
+    moving = [*boxes, line, title]  # in z-order: the boxes under the curve
+    for artist in moving:
+        artist.set_animated(True)
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)
+    canvas.draw()
     fig.set_layout_engine("none")
-
-    writer = PillowWriter(fps=GIF_FPS)
-    with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=80):
-        for row in frames:
-            line.set_ydata(w[row])
-            for i, box in enumerate(boxes):
-                assert theta is not None  # boxes exist only with theta
-                box.set_x(theta[row, i] - eps)
-            title.set_text(f"{label}, t = {t[row]:5.2f} s")
-            writer.grab_frame()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for row in frames:
+        line.set_ydata(w[row])
+        for i, box in enumerate(boxes):
+            assert theta is not None  # boxes exist only with theta
+            box.set_x(theta[row, i] - eps)
+        title.set_text(f"{label}, t = {t[row]:5.2f} s")
+        canvas.restore_region(background)
+        for artist in moving:
+            fig.draw_artist(artist)
+        rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+        images.append(PIL.Image.fromarray(np.ascontiguousarray(rgb)))
+    palette = images[0].quantize(colors=256, dither=PIL.Image.Dither.NONE)
+    indexed = [palette] + [
+        im.quantize(palette=palette, dither=PIL.Image.Dither.NONE) for im in images[1:]
+    ]
+    with atomic_path(path) as tmp:
+        indexed[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=indexed[1:],
+            duration=round(1000 / GIF_FPS),
+            loop=0,
+        )
     return path
 
 
@@ -375,9 +407,11 @@ def draw_figures(
     l: float = 1.0,
     eps: float = 0.035,
     gif: bool = True,
+    seconds: dict[str, float] | None = None,
 ) -> list[Path]:
     """Draw every figure the report asks for and the cases present in `run_dir` allow into
-    `out_dir`; return their paths."""
+    `out_dir`; return their paths. `seconds`, when given, gets each figure's drawing time by
+    file name."""
     report = Report.of(report)
     run_dir = Path(run_dir)
     out_dir = Path(out_dir)
@@ -387,20 +421,27 @@ def draw_figures(
         return []
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path | None] = []
+    clock = seconds if seconds is not None else {}
+
+    def timed(name: str, draw: Callable[[Path], Path | None]) -> None:
+        t0 = time.perf_counter()
+        written.append(draw(out_dir / name))
+        clock[name] = time.perf_counter() - t0
+
     # The surfaces share one view, taken from the first surface case present.
     surfaces = [c for c in report.surfaces if c in cases]
     azim = surface_azimuth(cases[surfaces[0]], l) if surfaces else 35.0
     for k, case in enumerate(surfaces):
-        path = out_dir / f"fig{k + 1}_{case}_surface.png"
         title = f"w(t, x): {report.label(case)}"
-        written.append(draw_surface(cases[case], path, title, l, azim))
-    written.append(draw_norms(cases, out_dir / "fig3_norms.png", report))
-    written.append(draw_profiles(cases, out_dir / "fig4_profiles.png", l, eps, report))
-    written.append(draw_trajectories(cases, out_dir / "fig5_trajectories.png", l, report))
-    if gif and report.animate in cases:
-        written.append(
-            draw_gif(
-                cases[report.animate], out_dir / "agents.gif", l, eps, report.label(report.animate)
-            )
+        timed(
+            f"fig{k + 1}_{case}_surface.png",
+            partial(_draw_surface_at, cases[case], title=title, l=l, azim=azim),
         )
+    timed("fig3_norms.png", lambda p: draw_norms(cases, p, report))
+    timed("fig4_profiles.png", lambda p: draw_profiles(cases, p, l, eps, report))
+    timed("fig5_trajectories.png", lambda p: draw_trajectories(cases, p, l, report))
+    if gif and report.animate in cases:
+        animated = cases[report.animate]
+        label = report.label(report.animate)
+        timed(GIF_NAME, lambda p: draw_gif(animated, p, l, eps, label))
     return [p for p in written if p is not None]

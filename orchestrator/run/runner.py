@@ -126,8 +126,8 @@ def make_slaves(
 ) -> dict[str, Slave]:
     """The slaves of a case for the chosen engine, in the coupling's order.
 
-    `unzip_dirs` ({"plant": dir, "agents": dir}) reuses existing extractions of the FMUs
-    (e.g. one per sweep worker process) instead of extracting them for this case.
+    `unzip_dirs` ({"plant": dir, "agents": dir}) names the extractions of the FMUs to use;
+    by default each FMU is extracted once per process (`extracted`) and reused by every case.
     """
     n, k = case.master.n_agents, case.master.profile_points
     if engine == Engine.fmi:
@@ -135,10 +135,10 @@ def make_slaves(
             raise ValueError("the fmi engine needs the FMU paths")
         slaves: dict[str, Slave] = {}
         try:
-            dirs = unzip_dirs or {}
+            dirs = unzip_dirs or {m: extracted(fmus[m])[0] for m in MODEL_CLASSES}
             for model in MODEL_CLASSES:
                 slaves[model] = FmuSlave(
-                    fmus[model], model, sink, unzip_dir=dirs.get(model), files=case.files(model)
+                    fmus[model], model, sink, unzip_dir=dirs[model], files=case.files(model)
                 )
             plant = slaves["plant"]
             assert isinstance(plant, FmuSlave)
