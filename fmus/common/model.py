@@ -374,19 +374,27 @@ class Model(ABC):
 
     def set_parameters(self, values: Mapping[str, Any]) -> None:
         """Set parameters by FMI name (as a host would, one typed call per type)."""
+        by_type: dict[str, tuple[list[int], list[Any]]] = {}
         for name, value in values.items():
             e = self.layout.by_name.get(name)
             if e is None or e.var.causality != "parameter":
                 raise ConfigError(name, "is not a parameter of this model")
-            vr = np.array([e.vr])
-            if e.var.type == "Real":
-                self.set_real(vr, [float(value)])
-            elif e.var.type == "Integer":
-                self.set_integer(vr, [int(value)])
-            elif e.var.type == "Boolean":
-                self.set_boolean(vr, [bool(value)])
+            refs, vals = by_type.setdefault(e.var.type, ([], []))
+            refs.append(e.vr)
+            vals.append(value)
+        for kind in TYPES:  # FmuSlave's order: a String choice set with its code wins
+            if kind not in by_type:
+                continue
+            refs, vals = by_type[kind]
+            vr = np.array(refs)
+            if kind == "Real":
+                self.set_real(vr, [float(v) for v in vals])
+            elif kind == "Integer":
+                self.set_integer(vr, [int(v) for v in vals])
+            elif kind == "Boolean":
+                self.set_boolean(vr, [bool(v) for v in vals])
             else:
-                self.set_string(vr, [str(value)])
+                self.set_string(vr, [str(v) for v in vals])
 
     # -- block access by value reference ------------------------------------------------------
     def _resolve(self, vrs: Any, type_index: int) -> _Access:
@@ -429,8 +437,9 @@ class Model(ABC):
             bool(inputs & self.feedthrough),
             choices,
         )
-        if len(self._access) < 256:
-            self._access[key] = hit
+        if len(self._access) >= 256:  # the oldest goes: one-off keys never crowd out the hot ones
+            self._access.pop(next(iter(self._access)))
+        self._access[key] = hit
         return hit
 
     def _check_settable(self, access: _Access) -> None:

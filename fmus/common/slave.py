@@ -113,14 +113,17 @@ class TableSlave(Fmi2Slave):
         self.description = self.model_class.summary
         self.error: str | None = None
         self.model = self.model_class(build_sizes(resources), Path(resources or "."))
-        register_table(self, self.model.layout)
+        # pythonfmu's own variable objects only describe the FMU (`to_xml`, at build time);
+        # every FMI call at run time goes through the model's table, so they are made there.
 
     # -- model description --------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
         """pythonfmu's description, with the units, the outputs' direct dependencies and
         InitialUnknowns."""
-        root = super().to_xml(model_options or {})
         layout = self.model.layout
+        if not self.vars:
+            register_table(self, layout)
+        root = super().to_xml(model_options or {})
         self._add_units(root)
         # xs:double spells infinity INF; pythonfmu writes Python's "inf".
         for real in root.iter("Real"):

@@ -12,10 +12,12 @@ time one starts.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import re
 import shutil
 import stat
+import sys
 import tempfile
 import zipfile
 from pathlib import Path, PurePosixPath
@@ -100,12 +102,12 @@ def _scratch() -> Path:
     (which dask removes when the worker closes) or the temporary folder; removed at exit."""
     if not _SCRATCH:
         root = None
-        try:
-            from distributed import get_worker
-
-            root = get_worker().local_directory
-        except (ImportError, ValueError):
-            pass
+        # A dask worker has distributed imported already; importing it here would cost any
+        # other process most of a second.
+        dask = sys.modules.get("distributed")
+        if dask is not None:
+            with contextlib.suppress(ValueError):  # ValueError: not inside a worker
+                root = dask.get_worker().local_directory
         base = Path(root or tempfile.gettempdir())
         remove_stale(base)
         _SCRATCH.append(Path(tempfile.mkdtemp(prefix=f"{_PREFIX}{os.getpid()}_", dir=base)))

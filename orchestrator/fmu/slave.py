@@ -50,6 +50,22 @@ def _dispatch(env, instance, status, category, message) -> None:
 _DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
 
 
+_DESCRIPTIONS: dict[tuple[str, int], Any] = {}
+
+
+def model_description(path: Path) -> Any:
+    """fmpy's ModelDescription of an FMU, read once per file version in this process (a
+    64-agent FMU's description takes longer to parse than its run's first second)."""
+    p = Path(path).resolve()
+    key = (str(p), p.stat().st_mtime_ns)
+    md = _DESCRIPTIONS.get(key)
+    if md is None:
+        if len(_DESCRIPTIONS) >= 64:
+            _DESCRIPTIONS.pop(next(iter(_DESCRIPTIONS)))
+        md = _DESCRIPTIONS[key] = read_model_description(str(p))
+    return md
+
+
 class FmuError(CoSimError):
     """An FMI call failed; carries the status and the FMU's own log messages for that call."""
 
@@ -108,7 +124,7 @@ class FmuSlave:
         self.sink = sink
         self.log: list[LogRecord] = []
         self.call_seconds = 0.0
-        self.md = read_model_description(str(self.path))
+        self.md = model_description(self.path)
         self._own_dir = unzip_dir is None
         self.unzip_dir = (
             unpack(self.path, fresh_folder(self.path.stem)) if unzip_dir is None else unzip_dir
@@ -188,7 +204,8 @@ class FmuSlave:
     # -- names ------------------------------------------------------------------------------------
     def names(self, prefix: str) -> list[str]:
         """Structured names `prefix[1]`, `prefix[2]`, … in index order."""
-        out = [n for n in self.vr if fmi_names.split(n)[0] == prefix and "[" in n]
+        start = prefix + "["
+        out = [n for n in self.vr if n.startswith(start)]
         return sorted(out, key=fmi_names.sort_key)
 
     def _refs(self, names: tuple[str, ...]) -> list[int]:
