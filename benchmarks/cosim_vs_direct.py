@@ -85,7 +85,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-time", type=float, default=20.0)
     parser.add_argument("--agents-stop-time", type=float, default=5.0)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--fmus", type=Path, default=ROOT / "build" / "fmus")
     args = parser.parse_args()
     base = with_stop(load_scenario(PAPER).case("mobile"), args.stop_time)
@@ -97,10 +97,16 @@ def main() -> None:
         f"interpolate = {m.interpolate}, n_cells = {n_cells}, dt_max = {dt_max} s"
     )
 
-    # 1. The whole run against its kernel limit.
-    fmi = best_run(base, "fmi", fmus, args.repeats)
+    # 1. The whole run against its kernel limit, measured in turns (the machine's load
+    # changes over a run: each side keeps its fastest turn).
     internal = math.ceil(m.step / dt_max - 1e-9)
-    kernel_step = time_kernel(n_cells, 200, 7, dt_max=dt_max, h=m.step)
+    fmi = None
+    kernel_step = math.inf
+    for _ in range(args.repeats):
+        run = best_run(base, "fmi", fmus, 1)
+        fmi = run if fmi is None or run.wall_seconds < fmi.wall_seconds else fmi
+        kernel_step = min(kernel_step, time_kernel(n_cells, 200, 3, dt_max=dt_max, h=m.step))
+    assert fmi is not None
     kernel = kernel_step * m.n_steps
     print(
         f"1. FMI master {fmi.wall_seconds:.3f} s; kernel limit {kernel:.3f} s "

@@ -278,7 +278,7 @@ class Model(ABC):
         #: messages for the host at warning level, drained by the adapter after each call
         self.warnings: list[str] = []
         self._fresh = False
-        self._access: dict[tuple[int, bytes], _Access] = {}
+        self._access: dict[tuple[int, str, bytes], _Access] = {}
         #: choice codes set after their names (their errors are reported first)
         self._codes_set_last: set[str] = set()
         self._vars = {v.name: v for v in self.variables}
@@ -302,6 +302,9 @@ class Model(ABC):
             e for e in self.layout.elements if e.var.causality == "input" and e.var.type == "Real"
         ]
         self._output_slots = np.array([e.slot for e in outs], dtype=np.int64)
+        self._output_slices = {
+            v.name: self.layout.blocks[v.name][1] for v in self.variables if v.causality == "output"
+        }
         self._output_names = [e.name for e in outs]
         self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
         self._input_names = [e.name for e in ins]
@@ -398,11 +401,20 @@ class Model(ABC):
 
     # -- block access by value reference ------------------------------------------------------
     def _resolve(self, vrs: Any, type_index: int) -> _Access:
+        # The runtime passes memoryviews of the host's arrays: their bytes are the key as they
+        # are, tagged with the item format (so 2 uint32 never read as 1 int64).
+        key: tuple[int, str, bytes]
+        if isinstance(vrs, memoryview):
+            key = (type_index, vrs.format, vrs.tobytes())
+            hit = self._access.get(key)
+            if hit is not None:
+                return hit
         arr = np.asarray(vrs, dtype=np.int64)
-        key = (type_index, arr.tobytes())
-        hit = self._access.get(key)
-        if hit is not None:
-            return hit
+        if not isinstance(vrs, memoryview):
+            key = (type_index, "q", arr.tobytes())
+            hit = self._access.get(key)
+            if hit is not None:
+                return hit
         layout = self.layout
         bad = (arr < 0) | (arr >= len(layout.elements))
         if bad.any():
@@ -503,6 +515,13 @@ class Model(ABC):
             self.refresh()
         return self.reals[access.slots]
 
+    def get_real_into(self, vrs: Any, out: np.ndarray) -> None:
+        """`get_real` written into `out` (no new array)."""
+        access = self._resolve(vrs, _REAL)
+        if access.outputs and not self._fresh:
+            self.refresh()
+        np.take(self.reals, access.slots, out=out)
+
     def set_real(self, vrs: Any, values: Any) -> None:
         """Set Real parameters or inputs."""
         self._set(vrs, values, _REAL)
@@ -574,13 +593,16 @@ class Model(ABC):
     def refresh(self) -> None:
         """Compute the outputs from the core and the inputs into the store; InputError naming
         the input that made one of them non-finite (an overflow)."""
-        self.ensure_core()
-        blocks = self.layout.blocks
         # An overflow is detected and reported below, not printed by numpy.
         with np.errstate(over="ignore", invalid="ignore"):
-            for base, values in self.compute_outputs().items():
-                self.reals[blocks[base][1]] = values
-        if not np.isfinite(self.reals[self._output_slots]).all():
+            self._refresh()
+
+    def _refresh(self) -> None:
+        self.ensure_core()
+        reals, slices = self.reals, self._output_slices
+        for base, values in self.compute_outputs().items():
+            reals[slices[base]] = values
+        if not np.isfinite(reals[self._output_slots]).all():
             self._fresh = False
             raise self._overflow()
         self._fresh = True
@@ -634,8 +656,8 @@ class Model(ABC):
         try:
             with np.errstate(over="ignore", invalid="ignore"):
                 self.advance(t, h)
-            self.time = t + h
-            self.refresh()  # an output that overflowed ends the step with an error
+                self.time = t + h
+                self._refresh()  # an output that overflowed ends the step with an error
         finally:
             self.rates[:] = 0.0  # FMI: input derivatives hold for one step
 

@@ -195,14 +195,20 @@ class TableSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: {msg}", Fmi2Status.warning)
         self.model.warnings.clear()
 
+    def _report(self, where: str, exc: Exception) -> None:
+        """Log a failure of `where` at fmi2Error: the model's own words for refused input, the
+        innermost frames for a bug (which must reach the user, not kill the host)."""
+        if isinstance(exc, ConfigError | InputError | FmuStateError):
+            self.fail(f"{self.instance_name}: {where}: {exc}")
+        else:
+            tb = "".join(traceback.format_exception(exc, limit=6))
+            self.fail(f"{self.instance_name}: {where}: internal {type(exc).__name__}: {exc}\n{tb}")
+
     def _guard(self, where: str, fn: Callable[[], Any], default: Any = None) -> Any:
         try:
             return fn()
-        except (ConfigError, InputError, FmuStateError) as exc:
-            self.fail(f"{self.instance_name}: {where}: {exc}")
-        except Exception as exc:  # a bug must reach the user, not kill the host
-            tb = traceback.format_exc(limit=6)
-            self.fail(f"{self.instance_name}: {where}: internal {type(exc).__name__}: {exc}\n{tb}")
+        except Exception as exc:
+            self._report(where, exc)
         finally:
             self._flush_warnings()
         return default
@@ -237,21 +243,23 @@ class TableSlave(Fmi2Slave):
 
     def set_real_from(self, vrs: memoryview, values: memoryview) -> None:
         """fmi2SetReal from the host's arrays (the runtime's fast path: no lists built)."""
-        self._guard(
-            "fmi2SetReal",
-            lambda: self.model.set_real(np.asarray(vrs), np.asarray(values)),
-        )
+        try:
+            self.model.set_real(vrs, np.asarray(values))
+        except Exception as exc:
+            self._report("fmi2SetReal", exc)
+        if self.model.warnings:
+            self._flush_warnings()
 
     def get_real_into(self, vrs: memoryview, out: memoryview) -> None:
         """fmi2GetReal into the host's array (the runtime's fast path); NaN on failure."""
         target = np.asarray(out)
-
-        def run() -> bool:
-            target[:] = self.model.get_real(np.asarray(vrs))
-            return True
-
-        if self._guard("fmi2GetReal", run) is None:
+        try:
+            self.model.get_real_into(vrs, target)
+        except Exception as exc:
+            self._report("fmi2GetReal", exc)
             target[:] = np.nan
+        if self.model.warnings:
+            self._flush_warnings()
 
     def set_real_input_derivatives(
         self, vrs: list[int], orders: list[int], values: list[float]

@@ -370,20 +370,54 @@ static PyObject *br_vr_list(const fmi2ValueReference vr[], size_t nvr)
     return list;
 }
 
-/* A memoryview of a C array, cast to `format` (new reference). */
-static PyObject *br_view(const void *data, size_t count, size_t itemSize, const char *format, int writable,
-                         PyObject **base)
+/* An interned method name, made once (with the GIL held) for the per-step calls. */
+static PyObject *br_name(PyObject **slot, const char *text)
 {
-    PyObject *view;
-    *base = PyMemoryView_FromMemory((char *)data, (Py_ssize_t)(count * itemSize), writable ? PyBUF_WRITE : PyBUF_READ);
-    if (*base == NULL) {
+    if (*slot == NULL) {
+        *slot = PyUnicode_InternFromString(text);
+    }
+    return *slot;
+}
+
+static PyObject *s_nameRelease, *s_nameGetRealInto, *s_nameSetRealFrom;
+
+/* instance.<name>(a, b) through vectorcall; new reference or NULL with an exception set. */
+static PyObject *br_call2(PyObject *instance, PyObject *name, PyObject *a, PyObject *b)
+{
+    PyObject *args[3] = {instance, a, b};
+    if (name == NULL) {
         return NULL;
     }
-    view = PyObject_CallMethod(*base, "cast", "s", format);
-    if (view == NULL) {
-        Py_CLEAR(*base);
-    }
-    return view;
+    return PyObject_VectorcallMethod(name, args, 3 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL);
+}
+
+/* The shape and strides of a one-dimensional view; the caller keeps it until the view is
+ * released (the memoryview copies them, but its buffer record keeps pointers). */
+typedef struct {
+    Py_ssize_t shape;
+    Py_ssize_t strides;
+} BrDims;
+
+/* A one-dimensional memoryview of a C array with item format `format` (a string literal: the
+ * view refers to it), made in one step with no cast call; new reference. *base is NULL. */
+static PyObject *br_view(const void *data, size_t count, size_t itemSize, const char *format, int writable,
+                         PyObject **base, BrDims *dims)
+{
+    Py_buffer info;
+    *base = NULL;
+    dims->shape = (Py_ssize_t)count;
+    dims->strides = (Py_ssize_t)itemSize;
+    memset(&info, 0, sizeof info);
+    info.buf = (void *)data;
+    info.obj = NULL;
+    info.len = (Py_ssize_t)(count * itemSize);
+    info.itemsize = (Py_ssize_t)itemSize;
+    info.readonly = !writable;
+    info.ndim = 1;
+    info.format = (char *)format;
+    info.shape = &dims->shape;
+    info.strides = &dims->strides;
+    return PyMemoryView_FromBuffer(&info);
 }
 
 /* Release a view and its base after the call, so Python can no longer reach the host's memory. */
@@ -399,7 +433,8 @@ static void br_release_view(PyObject *view, PyObject *base)
 #endif
     for (int i = 0; i < 2; ++i) {
         if (objects[i] != NULL) {
-            PyObject *r = PyObject_CallMethod(objects[i], "release", NULL);
+            PyObject *name = br_name(&s_nameRelease, "release");
+            PyObject *r = name != NULL ? PyObject_CallMethodNoArgs(objects[i], name) : NULL;
             Py_XDECREF(r);
             PyErr_Clear();
             Py_DECREF(objects[i]);
@@ -843,11 +878,12 @@ static fmi2Status br_get_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
         return fmi2Error;
     }
     if (s->getRealInto) {
-        PyObject *vrBase, *outBase;
-        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase);
-        PyObject *out = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 1, &outBase) : NULL;
+        PyObject *vrBase, *outBase = NULL;
+        BrDims vrDims, outDims;
+        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
+        PyObject *out = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 1, &outBase, &outDims) : NULL;
         if (out != NULL) {
-            PyObject *r = PyObject_CallMethod(s->instance, "get_real_into", "OO", vrs, out);
+            PyObject *r = br_call2(s->instance, br_name(&s_nameGetRealInto, "get_real_into"), vrs, out);
             ok = r != NULL;
             Py_XDECREF(r);
             br_release_view(out, outBase);
@@ -886,11 +922,12 @@ static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
         return fmi2Error;
     }
     if (s->setRealFrom) {
-        PyObject *vrBase, *valBase;
-        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase);
-        PyObject *vals = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 0, &valBase) : NULL;
+        PyObject *vrBase, *valBase = NULL;
+        BrDims vrDims, valDims;
+        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
+        PyObject *vals = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 0, &valBase, &valDims) : NULL;
         if (vals != NULL) {
-            r = PyObject_CallMethod(s->instance, "set_real_from", "OO", vrs, vals);
+            r = br_call2(s->instance, br_name(&s_nameSetRealFrom, "set_real_from"), vrs, vals);
             br_release_view(vals, valBase);
         }
         if (vrs != NULL) {
