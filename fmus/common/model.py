@@ -308,6 +308,13 @@ class Model(ABC):
         self._output_names = [e.name for e in outs]
         self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
         self._input_names = [e.name for e in ins]
+        params = [e for e in self.layout.elements if e.var.causality == "parameter"]
+        self._param_slots = {
+            kind: np.array([e.slot for e in params if e.var.type == kind], dtype=np.int64)
+            for kind in TYPES
+        }
+        #: the parameters the core was built with (a state restored with the same ones keeps it)
+        self._core_key: tuple[Any, ...] | None = None
         self._set_defaults()
         self._case_defaults()
 
@@ -577,8 +584,19 @@ class Model(ABC):
         """The core, built from the parameters when there is none (e.g. in initialisation)."""
         if self.core is None:
             self.core = self.make_core()
+            self._core_key = self._parameters_key()
             self.core_built()
         return self.core
+
+    def _parameters_key(self) -> tuple[Any, ...]:
+        """Every parameter's value, as bytes and strings (equal keys: an equal core)."""
+        slots = self._param_slots
+        return (
+            self.reals[slots["Real"]].tobytes(),
+            self.ints[slots["Integer"]].tobytes(),
+            self.bools[slots["Boolean"]].tobytes(),
+            tuple(self.strings[int(i)] for i in slots["String"]),
+        )
 
     def initialize(self) -> None:
         """fmi2ExitInitializationMode: check every parameter and build the core anew."""
@@ -697,9 +715,15 @@ class Model(ABC):
         self.start_time = float(meta["start_time"])
         self.time = float(meta["time"])
         self.initialized = bool(meta["initialized"])
-        self.core = None
-        if meta["has_core"]:
-            self.core = self.make_core()
+        if not meta["has_core"]:
+            self.core = None
+        else:
+            # The core is kept when the parameters are those it was built with: a checkpoint
+            # of its own history then rolls back in place.
+            if self.core is None or self._core_key != self._parameters_key():
+                self.core = None
+                self.ensure_core()
+            assert self.core is not None
             prefix = "core_"
             self.core.restore(
                 {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}

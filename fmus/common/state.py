@@ -1,5 +1,6 @@
 """FMU state serialisation: {"meta": JSON-able, "arrays": {name: ndarray}} as .npz bytes (no
-pickle), read back bit-exactly."""
+pickle), read back bit-exactly. An array entry may be an object with `to_arrays()` (a
+checkpoint kept by copy on write): its arrays are stored as "<name>.<part>"."""
 
 from __future__ import annotations
 
@@ -17,7 +18,14 @@ class FmuStateError(ValueError):
 def state_to_bytes(state: dict[str, Any]) -> bytes:
     """Serialize {"meta": JSON-able, "arrays": {name: ndarray}} losslessly (npz, no pickle)."""
     buf = io.BytesIO()
-    arrays: dict[str, Any] = {f"a_{k}": np.asarray(v) for k, v in state.get("arrays", {}).items()}
+    arrays: dict[str, Any] = {}
+    for key, value in state.get("arrays", {}).items():
+        # A copy-on-write checkpoint (e.g. the plant's history) gives its rows as arrays here.
+        parts = value.to_arrays() if hasattr(value, "to_arrays") else None
+        if parts is None:
+            arrays[f"a_{key}"] = np.asarray(value)
+        else:
+            arrays.update({f"a_{key}.{name}": np.asarray(v) for name, v in parts.items()})
     arrays["__meta__"] = np.frombuffer(json.dumps(state.get("meta", {})).encode("utf-8"), np.uint8)
     np.savez(buf, **arrays)
     return buf.getvalue()

@@ -4,14 +4,64 @@ interpolation in time.
 Memory: capacity × row length × 8 bytes, with capacity ≈ τ_max / dt + 3 for internal step dt,
 i.e. about n_cells · τ_max / dt doubles. It is the only copy of the past: the current state is
 its newest row.
+
+A checkpoint (`HistoryBuffer.checkpoint`, what an FMU state holds) costs no copy of the rows:
+it keeps the ring's indices and times, and the buffer copies a row into every live checkpoint
+just before it overwrites it (copy on write). Rolling back writes those rows back. So saving
+the state before every communication step costs O(rows written since), not the whole history.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from bisect import bisect_right
 
 import numpy as np
+
+
+class BufferCheckpoint:
+    """The contents of a HistoryBuffer at one moment, kept by copy on write."""
+
+    def __init__(self, buffer: HistoryBuffer) -> None:
+        self._buffer: HistoryBuffer | None = buffer
+        self.start, self.count, self.capacity = buffer._start, buffer._count, buffer.capacity
+        self.times = list(buffer._times)
+        #: the rows overwritten since, by slot, as they were
+        self.journal: dict[int, np.ndarray] = {}
+        self._arrays: dict[str, np.ndarray] | None = None
+
+    def covers(self, slot: int) -> bool:
+        """The slot held one of the checkpoint's rows."""
+        return (slot - self.start) % self.capacity < self.count
+
+    def keep(self, slot: int, row: np.ndarray) -> None:
+        """Called by the buffer before it overwrites `slot`."""
+        if slot not in self.journal and self.covers(slot):
+            self.journal[slot] = row.copy()
+
+    def attached_to(self, buffer: HistoryBuffer) -> bool:
+        return self._buffer is buffer
+
+    def detach(self) -> None:
+        """Copy every row out (before the buffer's ring is reallocated or replaced)."""
+        if self._buffer is not None:
+            self._arrays = self.to_arrays()
+            self._buffer = None
+            self.journal = {}
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """{"times", "coefficients"}: the rows oldest first, as full copies."""
+        if self._buffer is None:
+            assert self._arrays is not None
+            return {k: v.copy() for k, v in self._arrays.items()}
+        order = (self.start + np.arange(self.count)) % self.capacity
+        fields = self._buffer._fields[order]
+        for i, slot in enumerate(order.tolist()):
+            row = self.journal.get(slot)
+            if row is not None:
+                fields[i] = row
+        return {"times": np.array(self.times, dtype=float)[order], "coefficients": fields}
 
 
 class HistoryBuffer:
@@ -25,6 +75,39 @@ class HistoryBuffer:
         self._times: list[float] = [math.nan] * cap
         self._start = 0
         self._count = 0
+        self._live: weakref.WeakSet[BufferCheckpoint] = weakref.WeakSet()
+
+    def checkpoint(self) -> BufferCheckpoint:
+        """The contents now, restorable by `rollback` (copy on write: no rows copied yet)."""
+        cp = BufferCheckpoint(self)
+        self._live.add(cp)
+        return cp
+
+    def rollback(self, cp: BufferCheckpoint) -> None:
+        """Return to the contents of `cp` (bit-exact); `cp` stays usable."""
+        if not cp.attached_to(self):
+            arrays = cp.to_arrays()
+            self.restore(arrays["times"], arrays["coefficients"])
+            return
+        for slot, row in cp.journal.items():
+            self._keep(slot, skip=cp)
+            self._fields[slot] = row
+        cp.journal.clear()
+        self._start, self._count = cp.start, cp.count
+        self._times = list(cp.times)
+
+    def _keep(self, slot: int, skip: BufferCheckpoint | None = None) -> None:
+        """Before slot is overwritten: copy it into the live checkpoints that need it."""
+        if self._live:
+            row = self._fields[slot]
+            for cp in self._live:
+                if cp is not skip:
+                    cp.keep(slot, row)
+
+    def _detach_all(self) -> None:
+        for cp in list(self._live):
+            cp.detach()
+        self._live = weakref.WeakSet()
 
     @property
     def capacity(self) -> int:
@@ -77,11 +160,13 @@ class HistoryBuffer:
         if self._count == self.capacity:
             self._grow()
         k = self._phys(self._count)
+        self._keep(k)
         self._fields[k] = w
         self._times[k] = float(t)
         self._count += 1
 
     def _grow(self) -> None:
+        self._detach_all()  # the ring is reallocated: checkpoints take their rows now
         fields = self.ordered_fields()
         times = self.ordered_times().tolist()
         cap = self.capacity + max(4, self.capacity // 2)
@@ -119,6 +204,7 @@ class HistoryBuffer:
 
     def restore(self, times: np.ndarray, fields: np.ndarray) -> None:
         """Replace the contents by `fields` at `times` (oldest first), keeping the capacity."""
+        self._detach_all()
         n = times.size
         if n > self.capacity:
             self._fields = np.zeros((n + 4, fields.shape[1]))

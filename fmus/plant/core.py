@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from fmus.common.errors import InputError, finite_inputs
-from fmus.plant.buffer import HistoryBuffer
+from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
     box_drive,
     dst1_of_odd,
@@ -38,13 +38,16 @@ from fmus.plant.space import (
 )
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from fmus.plant.config import PlantConfig
 
 _GAMMA = 2.0 - math.sqrt(2.0)
 _D = 1.0 - 1.0 / math.sqrt(2.0)  # = γ/2 = (1−γ)/(2−γ): both stages share one matrix
 _BDF_A = 1.0 / (_GAMMA * (2.0 - _GAMMA))
 _BDF_B = (1.0 - _GAMMA) ** 2 / (_GAMMA * (2.0 - _GAMMA))
-_MAX_FACTORS = 4
+#: stage factors kept, by (dt, m): a variable communication step recurs on a few sizes
+_MAX_FACTORS = 16
 #: Above this many cells the rows of a transform go one by one: numpy's batched real FFT is
 #: slower than separate ones once a row no longer fits the caches (measured: 2 rows of 2·8000).
 _BATCH_CELLS = 6000
@@ -111,7 +114,7 @@ class PlantCore:
         self._alpha = -cfg.a1 * sigma + cfg.a2 * self._mu
         self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
         self._norm_weights = 0.5 * cfg.n_cells * self._mu  # wᵀMw = Σ (N/2) μ_k c_k²
-        self._stages: dict[float, _Stages] = {}
+        self._stages: dict[tuple[float, int], _Stages] = {}
         self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
         self._buffer.push(self.t0, self._transform(odd_extension(self._history(self.t0))))
         self._full: np.ndarray | None = None
@@ -165,26 +168,32 @@ class PlantCore:
         """Bytes held by the delay history buffer."""
         return self._buffer.nbytes
 
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """A deep copy of the whole state, restorable bit-exactly by `restore`."""
+    def snapshot(self) -> dict[str, Any]:
+        """The whole state, restorable bit-exactly by `restore`: the history as a checkpoint
+        of the buffer (copy on write: `history.to_arrays()` gives its rows) and copies of the
+        rest."""
         return {
-            "times": self._buffer.ordered_times(),
-            "coefficients": self._buffer.ordered_fields(),
+            "history": self._buffer.checkpoint(),
             "theta_box": self.theta_box.copy(),
             "outside_reported": np.array(sorted(self._outside_reported), dtype=np.int64),
         }
 
-    def restore(self, snap: dict[str, np.ndarray]) -> None:
-        """Return to a state taken by `snapshot` (of a core with the same configuration)."""
-        if "coefficients" not in snap:
-            raise InputError("state", "holds no sine coefficients of the field history")
-        rows = np.asarray(snap["coefficients"], dtype=float)
-        if rows.ndim != 2 or rows.shape[1] != self.cfg.n_unknowns:
-            raise InputError(
-                "state",
-                f"holds coefficients of shape {rows.shape}, not (·, {self.cfg.n_unknowns})",
-            )
-        self._buffer.restore(np.asarray(snap["times"], dtype=float), rows)
+    def restore(self, snap: Mapping[str, Any]) -> None:
+        """Return to a state taken by `snapshot`, or read back from its arrays
+        ("history.times", "history.coefficients"), of a core with the same configuration."""
+        history = snap.get("history")
+        if isinstance(history, BufferCheckpoint):
+            self._buffer.rollback(history)
+        else:
+            if "history.coefficients" not in snap or "history.times" not in snap:
+                raise InputError("state", "holds no sine coefficients of the field history")
+            rows = np.asarray(snap["history.coefficients"], dtype=float)
+            if rows.ndim != 2 or rows.shape[1] != self.cfg.n_unknowns:
+                raise InputError(
+                    "state",
+                    f"holds coefficients of shape {rows.shape}, not (·, {self.cfg.n_unknowns})",
+                )
+            self._buffer.restore(np.asarray(snap["history.times"], dtype=float), rows)
         self._full = self._per_state = None
         self.theta_box = np.asarray(snap["theta_box"], dtype=float).copy()
         self._outside_reported = {int(i) for i in snap["outside_reported"]}
@@ -345,8 +354,8 @@ class PlantCore:
         return np.asarray(self.cfg.history(t - self.t0, self.nodes, self.cfg.l), dtype=float)
 
     def _factors(self, dt: float, m: int) -> _Stages:
-        st = self._stages.get(dt)
-        if st is None or st.offsets.size != 2 * m + 1:
+        st = self._stages.get((dt, m))
+        if st is None:
             if len(self._stages) >= _MAX_FACTORS:
                 self._stages.pop(next(iter(self._stages)))
             mu, alpha = self._mu, self._alpha
@@ -372,7 +381,7 @@ class PlantCore:
                 use_offsets=offsets[uses],
                 use_rows=np.stack((2 * j, 2 * j, 2 * j + 1), axis=1).ravel(),
             )
-            self._stages[dt] = st
+            self._stages[dt, m] = st
         return st
 
     # -- outputs -------------------------------------------------------------------------------

@@ -85,7 +85,34 @@ def test_nan_input_is_refused_and_changes_nothing():
         assert err.value.key == key and "not finite" in str(err.value)
     after = core.snapshot()
     for k in before:
-        assert np.array_equal(before[k], after[k])
+        if k == "history":  # a checkpoint: compare the rows it holds
+            a, b = before[k].to_arrays(), after[k].to_arrays()
+            assert all(np.array_equal(a[p], b[p]) for p in a)
+        else:
+            assert np.array_equal(before[k], after[k])
+
+
+def test_a_checkpoint_survives_any_order_of_steps_rollbacks_and_reads():
+    """Copy on write: checkpoints taken at different times all roll back bit-exactly, in any
+    order, and read out (to_arrays) what a full copy taken then held."""
+    core = PlantCore(PlantConfig(delay=SineDelay(1.0, 0.3, 1.0), n_cells=200))
+    th, thd, u = np.array([0.2, 0.8]), np.array([0.1, -0.1]), np.array([-1.0, -2.0])
+    taken = {}
+    for k in range(400):  # past a full turn of the ring (τ_max = 1.3 s, dt = 0.01)
+        if k in (50, 200, 390):
+            snap = core.snapshot()
+            full = core._buffer.ordered_fields().copy(), core._buffer.ordered_times().copy()
+            taken[k] = (snap, full, core.field.copy())
+        core.step(k * 0.01, 0.01, th, thd, u)
+    for k in (200, 50, 390, 50):
+        snap, (fields, times), field = taken[k]
+        arrays = snap["history"].to_arrays()
+        assert np.array_equal(arrays["coefficients"], fields)
+        assert np.array_equal(arrays["times"], times)
+        core.restore(snap)
+        assert np.array_equal(core.field, field)
+        for j in range(k, k + 30):  # steps after a rollback journal into the others again
+            core.step(j * 0.01, 0.01, th, thd, u)
 
 
 def test_snapshot_restore_is_bit_exact():
