@@ -65,6 +65,7 @@ bench: fmus
 	$(BIN)/python benchmarks/cosim_vs_direct.py
 	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/runtime_memory.py --fmus $(FMUDIR)
+	$(BIN)/python benchmarks/step_control.py --fmus $(FMUDIR)
 
 clean:
 	rm -rf build results .pytest_cache

@@ -26,6 +26,7 @@ import argparse
 import dataclasses
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +83,37 @@ def richardson(v: list[np.ndarray], formal: float) -> tuple[np.ndarray, np.ndarr
     return extrap, np.where(sane, p, np.nan), np.abs(extrap - formal_extrap)
 
 
+@dataclass
+class Ladders:
+    """The values (rows ‖w‖, θ1, …; columns TIMES) of a space ladder (cells refined by 2 at
+    the step h_s), a time ladder (h and dt_max halved together at n_cells = N_t) and the run
+    they share (N_t, h_s)."""
+
+    space: list[np.ndarray]
+    time: list[np.ndarray]
+    shared: np.ndarray
+
+    def converged(self) -> tuple[np.ndarray, np.ndarray, list[bool]]:
+        """(v*, its uncertainty, which rows move): v* = v(∞, h_s) + v(N_t, 0) − v(N_t, h_s)."""
+        v_space, _, u_space = richardson(self.space[-3:], 2.0)
+        v_time, _, u_time = richardson(self.time[-3:], 2.0)
+        n_rows = self.shared.shape[0]
+        moving = [True] + [
+            bool(np.ptp(np.array([s[r] for s in self.space])) > 0) for r in range(1, n_rows)
+        ]
+        return v_space + v_time - self.shared, u_space + u_time, moving
+
+
+def converged_values(
+    case, engine: str, fmus, cells: list[int], steps: list[float], n_t: int, h_s: float
+) -> tuple[np.ndarray, np.ndarray, list[bool]]:
+    """v* of `case` from its ladders (`Ladders.converged`), the runs made here."""
+    space = [sample(with_resolution(case, n, h_s, h_s), engine, fmus)[0] for n in cells]
+    time_ = [sample(with_resolution(case, n_t, h, h), engine, fmus)[0] for h in steps]
+    shared = space[cells.index(n_t)] if n_t in cells else time_[steps.index(h_s)]
+    return Ladders(space, time_, shared).converged()
+
+
 def study_case(
     case,
     engine: str,
@@ -112,20 +144,14 @@ def study_case(
             seconds += wall
         return runs[key]
 
-    space = [at(n, h_s) for n in cells]
-    time_ = [at(n_t, h) for h in steps]
+    ladders = Ladders([at(n, h_s) for n in cells], [at(n_t, h) for h in steps], at(n_t, h_s))
     default = at(n_def, h_def, dt_def) if dt_def != h_def else at(n_def, h_def)
-    v_space, p_space, u_space = richardson(space[-3:], 2.0)
-    v_time, p_time, u_time = richardson(time_[-3:], 2.0)
-    shared = at(n_t, h_s)
-    converged = v_space + v_time - shared
-    spread = u_space + u_time
-    _, p_space0, _ = richardson(space[:3], 2.0)
-    _, p_time0, _ = richardson(time_[:3], 2.0)
+    converged, spread, moving = ladders.converged()
+    _, p_space, _ = richardson(ladders.space[-3:], 2.0)
+    _, p_time, _ = richardson(ladders.time[-3:], 2.0)
+    _, p_space0, _ = richardson(ladders.space[:3], 2.0)
+    _, p_time0, _ = richardson(ladders.time[:3], 2.0)
     names = ["‖w‖"] + [f"θ{i + 1}" for i in range(m.n_agents)]
-    moving = [True] + [
-        bool(np.ptp(np.array([s[1 + i] for s in space])) > 0) for i in range(m.n_agents)
-    ]
     print(
         f"runs: cells {cells} at h = {h_s:g}; h {steps} at n_cells = {n_t}; {engine} engine, "
         f"{seconds:.0f} s"

@@ -16,8 +16,10 @@ resolved into a frozen `Case` whose two configs are built (and so checked) once.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -38,8 +40,6 @@ from orchestrator.errors import UsageError
 from orchestrator.files import read_input, safe_component
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
-
     from fmus.agents.config import AgentsConfig
     from fmus.plant.config import PlantConfig
 
@@ -63,9 +63,41 @@ MASTER_SETTINGS: tuple[ParamSpec, ...] = (
     ),
 )  # fmt: skip
 
+#: [master] step_control = { tol = …, atol = …, h_min = …, h_max = …, variables = [...] }:
+#: the communication step chosen under error control (orchestrator/run/control.py).
+STEP_CONTROL_SETTINGS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "tol", 1e-4,
+        "relative tolerance of each step's error estimate (the default: the ‖w‖ accuracy the "
+        "fixed-step defaults are held to, benchmarks/accuracy_study.py)",
+        meaning="the step control's tolerance", gt=0.0, lt=1.0,
+    ),
+    ParamSpec(
+        "atol", 0.0,
+        "absolute tolerance, in each variable's unit (0: tol × the variable's largest "
+        "magnitude so far)",
+        meaning="the step control's absolute tolerance", ge=0.0,
+    ),
+    ParamSpec(
+        "h_min", 0.0, "smallest step [s] (0: step / 64)", "s",
+        meaning="the smallest step", ge=0.0,
+    ),
+    ParamSpec(
+        "h_max", 0.0, "largest step [s] (0: (stop_time − start_time) / 10)", "s",
+        meaning="the largest step", ge=0.0,
+    ),
+)  # fmt: skip
+_STEP_CONTROL_DEFAULTS: dict[str, float] = {
+    spec.name: float(spec.default)  # type: ignore[arg-type]
+    for spec in STEP_CONTROL_SETTINGS
+}
+#: The variables the step's error is measured on by default: ‖w‖, θ and u.
+STEP_CONTROL_VARIABLES = ("w_norm", "theta", "u")
+
 #: Parameter specs by table kind, for the messages.
 SPECS: dict[str, dict[str, ParamSpec]] = {
     "master": spec_table(MASTER_SETTINGS),
+    "step_control": spec_table(STEP_CONTROL_SETTINGS),
     "plant": spec_table(PLANT_PARAMETERS),
     "agents": spec_table(AGENTS_PARAMETERS),
 }
@@ -78,8 +110,58 @@ class ScenarioError(UsageError):
 
 
 @dataclass(frozen=True)
+class StepControl:
+    """The communication step under error control (`[master] step_control`).
+
+    Each step's error is estimated on `variables` (base names of the FMUs' Real outputs; every
+    element of an array counts), scaled by atol + tol·|value| (atol 0: tol × the variable's
+    largest magnitude so far); steps stay within [h_min, h_max] (0: the defaults, resolved by
+    `MasterSettings`)."""
+
+    tol: float = _STEP_CONTROL_DEFAULTS["tol"]
+    atol: float = _STEP_CONTROL_DEFAULTS["atol"]
+    h_min: float = _STEP_CONTROL_DEFAULTS["h_min"]
+    h_max: float = _STEP_CONTROL_DEFAULTS["h_max"]
+    variables: tuple[str, ...] = STEP_CONTROL_VARIABLES
+
+    def __post_init__(self) -> None:
+        for spec in STEP_CONTROL_SETTINGS:
+            object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        variables = tuple(self.variables)
+        if not variables:
+            raise ConfigError("step_control.variables", "must name at least one variable")
+        outputs = _system_outputs()
+        unknown = [v for v in variables if v not in outputs]
+        if unknown:
+            raise ConfigError(
+                "step_control.variables",
+                f"{unknown[0]!r} is not a Real output of the FMUs; they are "
+                f"{', '.join(sorted(outputs))}",
+            )
+        object.__setattr__(self, "variables", variables)
+        if self.h_min and self.h_max and self.h_min > self.h_max:
+            raise ConfigError(
+                "step_control.h_min", f"= {self.h_min:g} must be <= h_max = {self.h_max:g}"
+            )
+
+
+def _system_outputs() -> dict[str, str]:
+    """Base name → slave of every Real output of the two models."""
+    from fmus.agents.model import AgentsModel
+    from fmus.plant.model import PlantModel
+
+    return {
+        v.name: slave
+        for slave, model in (("plant", PlantModel), ("agents", AgentsModel))
+        for v in model.variables
+        if v.causality == "output" and v.type == "Real"
+    }
+
+
+@dataclass(frozen=True)
 class MasterSettings:
-    """Settings of the master algorithm; t = start_time + k·step, k = 0..n_steps."""
+    """Settings of the master algorithm; t = start_time + k·step, k = 0..n_steps (the output
+    points, and the steps themselves unless `step_control` picks them)."""
 
     n_agents: int = 2
     profile_points: int = 101
@@ -89,10 +171,29 @@ class MasterSettings:
     scheme: str = "gauss-seidel"
     interpolate: bool = True
     direct_substeps: int = 8
+    step_control: StepControl | None = None
 
     def __post_init__(self) -> None:
         for spec in MASTER_SETTINGS:
             object.__setattr__(self, spec.name, spec.check(getattr(self, spec.name)))
+        control = self.step_control
+        if isinstance(control, Mapping):
+            try:
+                control = StepControl(**control)
+            except TypeError as exc:  # an unknown key, from a caller that did not validate
+                raise ConfigError("step_control", str(exc)) from None
+        if control is not None:
+            span = self.stop_time - self.start_time
+            h_min = control.h_min or self.step / 64
+            h_max = control.h_max or max(self.step, span / 10)
+            if h_min > self.step or self.step > h_max:
+                raise ConfigError(
+                    "step",
+                    f"= {self.step:g} (the first step and the output interval) must lie in "
+                    f"step_control's [h_min, h_max] = [{h_min:g}, {h_max:g}]",
+                )
+            control = dataclasses.replace(control, h_min=h_min, h_max=h_max)
+        object.__setattr__(self, "step_control", control)
         if self.stop_time <= self.start_time:
             raise ConfigError(
                 "stop_time", f"= {self.stop_time:g} must be > start_time = {self.start_time:g}"
@@ -106,8 +207,13 @@ class MasterSettings:
             )
 
     @property
+    def span(self) -> float:
+        """stop_time − start_time [s]."""
+        return self.stop_time - self.start_time
+
+    @property
     def n_steps(self) -> int:
-        """Number of communication steps."""
+        """Number of communication steps (output intervals under step control)."""
         return round((self.stop_time - self.start_time) / self.step)
 
 
@@ -126,26 +232,40 @@ class Limits:
     table_dirs: tuple[Path, ...] = ()
 
     def check(self, case: Case) -> None:
-        """ConfigError naming the first limit `case` is past."""
+        """ConfigError naming the first limit `case` is past. Under step control the run is
+        judged by its worst case: every step as short as h_min."""
         m = case.master
-        if m.n_steps > self.max_steps:
+        control = m.step_control
+        h = m.step if control is None else control.h_min
+        n_steps = m.n_steps if control is None else math.ceil(m.span / h - 1e-9)
+        what = (
+            "(stop_time − start_time) / step"
+            if control is None
+            else ("(stop_time − start_time) / step_control.h_min, when every step is the shortest")
+        )
+        if n_steps > self.max_steps:
             raise ConfigError(
-                "step",
-                f"the run has {m.n_steps:.3g} communication steps ((stop_time − start_time) / "
-                f"step), more than the limit {self.max_steps} (--max-steps raises it)",
+                "step" if control is None else "step_control.h_min",
+                f"the run has up to {n_steps:.3g} communication steps ({what}), more than the "
+                f"limit {self.max_steps} (--max-steps raises it)",
             )
         for slave, dt_max in (("plant", case.plant["dt_max"]), ("agents", case.agents["dt_max"])):
-            per_step = math.ceil(m.step / dt_max - 1e-9)
-            total = float(m.n_steps) * per_step
+            per_step = math.ceil(h / dt_max - 1e-9)
+            total = float(n_steps) * per_step
             if total > self.max_internal_steps:
                 raise ConfigError(
                     f"{slave}.dt_max",
                     f"= {dt_max:g} makes {total:.3g} internal steps of the {slave} over the "
-                    f"run ({per_step:.3g} per step of {m.step:g} s), more than the limit "
+                    f"run ({per_step:.3g} per step of {h:g} s), more than the limit "
                     f"{self.max_internal_steps} (--max-internal-steps raises it)",
                 )
         cfg = case.plant_config
-        dt = m.step / math.ceil(m.step / cfg.dt_max - 1e-9)
+        # The shortest internal step: h / ⌈h/dt_max⌉ is above dt_max·h/(h + dt_max) for every
+        # h ≥ dt_max (a variable step may land anywhere in [h_min, h_max]).
+        if control is None or h <= cfg.dt_max:
+            dt = h / math.ceil(h / cfg.dt_max - 1e-9)
+        else:
+            dt = cfg.dt_max * h / (h + cfg.dt_max)
         need = history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt)
         if need > self.max_memory_mib * 2**20:
             raise ConfigError(
@@ -165,7 +285,26 @@ def _size(nbytes: float) -> str:
 
 
 # -- the file's model ----------------------------------------------------------------------------
-MasterTable = table_model("MasterTable", MASTER_SETTINGS, "[master]: the master's settings.")
+_StepControlFields = table_model(
+    "StepControlFields", STEP_CONTROL_SETTINGS, "[master] step_control: the step's error control."
+)
+
+
+class StepControlTable(_StepControlFields):  # type: ignore[valid-type,misc]
+    """[master] step_control = { tol = …, atol = …, h_min = …, h_max = …, variables = […] }."""
+
+    variables: list[StrictStr] | None = None
+
+
+_MasterFields = table_model("MasterFields", MASTER_SETTINGS, "[master]: the master's settings.")
+
+
+class MasterTable(_MasterFields):  # type: ignore[valid-type,misc]
+    """[master]: the master's settings, and optionally the step's error control."""
+
+    step_control: StepControlTable | None = None
+
+
 PlantTable = table_model("PlantTable", PLANT_PARAMETERS, "[plant]: plant FMU parameters.")
 AgentsTable = table_model("AgentsTable", AGENTS_PARAMETERS, "[agents]: agents FMU parameters.")
 
@@ -181,7 +320,7 @@ class CaseTable(Table):
     """[cases.NAME]: a description and tables overriding the base ones."""
 
     description: StrictStr = ""
-    master: MasterTable = Field(default_factory=MasterTable)  # type: ignore[valid-type]
+    master: MasterTable = Field(default_factory=MasterTable)
     plant: PlantTable = Field(default_factory=PlantTable)  # type: ignore[valid-type]
     agents: AgentsTable = Field(default_factory=AgentsTable)  # type: ignore[valid-type]
 
@@ -190,7 +329,7 @@ class ScenarioFile(Table):
     """A whole scenario file."""
 
     scenario: ScenarioHead = Field(default_factory=ScenarioHead)
-    master: MasterTable = Field(default_factory=MasterTable)  # type: ignore[valid-type]
+    master: MasterTable = Field(default_factory=MasterTable)
     plant: PlantTable = Field(default_factory=PlantTable)  # type: ignore[valid-type]
     agents: AgentsTable = Field(default_factory=AgentsTable)  # type: ignore[valid-type]
     cases: dict[str, CaseTable] = Field(default_factory=lambda: {"base": CaseTable()})
@@ -199,6 +338,13 @@ class ScenarioFile(Table):
 
 def _locate(loc: tuple[Any, ...]) -> tuple[str, str, tuple[Any, ...]]:
     """(table as written, table kind, rest) of an error location in a ScenarioFile."""
+    table, kind, rest = _locate_table(loc)
+    if kind == "master" and len(rest) > 1 and rest[0] == "step_control":
+        return f"{table}.step_control", "step_control", rest[1:]
+    return table, kind, rest
+
+
+def _locate_table(loc: tuple[Any, ...]) -> tuple[str, str, tuple[Any, ...]]:
     if loc and loc[0] == "cases":
         if len(loc) > 3 and loc[2] in ("master", "plant", "agents"):
             return f"cases.{loc[1]}.{loc[2]}", str(loc[2]), loc[3:]
@@ -414,6 +560,8 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "scenario": tuple(ScenarioHead.model_fields),
     "case": tuple(CaseTable.model_fields),
     **{kind: tuple(specs) for kind, specs in SPECS.items()},
+    "master": (*SPECS["master"], "step_control"),
+    "step_control": (*SPECS["step_control"], "variables"),
 }
 
 

@@ -262,6 +262,28 @@ class FmuSlave:
         """canInterpolateInputs of the FMU's CoSimulation element."""
         return bool(self.md.coSimulation.canInterpolateInputs)
 
+    @property
+    def can_rollback(self) -> bool:
+        """canGetAndSetFMUstate of the FMU's CoSimulation element."""
+        return bool(self.md.coSimulation.canGetAndSetFMUstate)
+
+    @property
+    def can_vary_step(self) -> bool:
+        """canHandleVariableCommunicationStepSize of the FMU's CoSimulation element."""
+        return bool(self.md.coSimulation.canHandleVariableCommunicationStepSize)
+
+    def get_state(self) -> Any:
+        """fmi2GetFMUstate: a new state handle (free it with `free_state`)."""
+        return self.call("fmi2GetFMUstate", self.slave.getFMUstate)
+
+    def set_state(self, state: Any) -> None:
+        """fmi2SetFMUstate."""
+        self.call("fmi2SetFMUstate", lambda: self.slave.setFMUstate(state))
+
+    def free_state(self, state: Any) -> None:
+        """fmi2FreeFMUstate."""
+        self.call("fmi2FreeFMUstate", lambda: self.slave.freeFMUstate(state))
+
     def setup(self, start_time: float) -> None:
         self.call("fmi2SetupExperiment", lambda: self.slave.setupExperiment(startTime=start_time))
         self.call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)

@@ -4,6 +4,7 @@ verdict compares is the scenario's [report] table (`Report`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -194,6 +195,12 @@ def summary_dict(
             "step": run.case.master.step,
             "scheme": run.case.master.scheme,
             "interpolate": run.case.master.interpolate,
+            "step_control": (
+                None
+                if run.case.master.step_control is None
+                else dataclasses.asdict(run.case.master.step_control)
+            ),
+            **run.steps.summary(),
             "w_norm_at": {f"{t:g}": _num(v) for t, v in m.w_norm_at.items()},
             "theta_at": {f"{t:g}": [_num(v) for v in vs] for t, vs in m.theta_at.items()},
             "int_w_norm_sq": _num(m.int_w2),

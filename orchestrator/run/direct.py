@@ -83,6 +83,19 @@ class InProcessSlave:
     def do_step(self, t: float, h: float) -> None:
         self._guard("do_step", lambda: self.model.step(t, h))
 
+    # The model's own state functions, as the FMU's fmi2Get/SetFMUstate call them.
+    can_rollback = True
+    can_vary_step = True
+
+    def get_state(self) -> Any:
+        return self._guard("get_state", self.model.get_state)
+
+    def set_state(self, state: Any) -> None:
+        self._guard("set_state", lambda: self.model.set_state(state))
+
+    def free_state(self, state: Any) -> None:
+        pass
+
     def finish(self) -> None:
         pass
 

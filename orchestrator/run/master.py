@@ -2,14 +2,15 @@
 and the clock, an algorithm that orders the calls of one step, observers that record, and
 manipulators that inject changes. The loop never knows what is recorded or injected.
 
-Time is a step counter: t_k = t0 + k·h.
+Time is a step counter: t_k = t0 + k·h. With step control (`orchestrator.run.control`) the
+step varies and time counts ticks instead: t = t0 + K·tick, each step a whole number of ticks.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -31,6 +32,11 @@ class Slave(Protocol):
     @property
     def can_interpolate(self) -> bool: ...
 
+    @property
+    def can_rollback(self) -> bool: ...
+    @property
+    def can_vary_step(self) -> bool: ...
+
     def setup(self, start_time: float) -> None: ...
     def exit_initialization(self) -> None: ...
     def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None: ...
@@ -38,6 +44,9 @@ class Slave(Protocol):
     def get(self, names: tuple[str, ...]) -> np.ndarray: ...
     def set_rates(self, names: tuple[str, ...], values: np.ndarray) -> None: ...
     def do_step(self, t: float, h: float) -> None: ...
+    def get_state(self) -> object: ...
+    def set_state(self, state: object) -> None: ...
+    def free_state(self, state: object) -> None: ...
     def finish(self) -> None: ...
 
 
@@ -52,7 +61,7 @@ class Observer(Protocol):
 class Manipulator(Protocol):
     """Changes inputs or parameters at chosen steps, before the algorithm runs them."""
 
-    def before_step(self, execution: Execution, k: int) -> None: ...
+    def before_step(self, execution: Execution, t: float) -> None: ...
 
 
 @dataclass
@@ -65,8 +74,8 @@ class SetValue:
     at_time: float
     done: bool = False
 
-    def before_step(self, execution: Execution, k: int) -> None:
-        if not self.done and execution.time(k) >= self.at_time - 1e-12:
+    def before_step(self, execution: Execution, t: float) -> None:
+        if not self.done and t >= self.at_time - 1e-12:
             execution.slaves[self.slave].set((self.variable,), [self.value])
             self.done = True
 
@@ -76,7 +85,7 @@ class Algorithm(Protocol):
 
     name: str
 
-    def step(self, execution: Execution, k: int) -> None: ...
+    def step(self, execution: Execution, t: float, h: float) -> None: ...
 
 
 class GaussSeidel:
@@ -95,8 +104,7 @@ class GaussSeidel:
     def __init__(self, interpolate: bool = True) -> None:
         self.interpolate = interpolate
 
-    def step(self, execution: Execution, k: int) -> None:
-        t, h = execution.time(k), execution.step_size
+    def step(self, execution: Execution, t: float, h: float) -> None:
         stepped: set[str] = set()
         for name in execution.coupling.order:
             slave = execution.slaves[name]
@@ -125,8 +133,7 @@ class Jacobi:
     def __init__(self, interpolate: bool = True) -> None:
         self.interpolate = interpolate
 
-    def step(self, execution: Execution, k: int) -> None:
-        t, h = execution.time(k), execution.step_size
+    def step(self, execution: Execution, t: float, h: float) -> None:
         for name in execution.coupling.order:
             if self.interpolate and execution.slaves[name].can_interpolate:
                 for link in execution.coupling.into(name):
@@ -147,7 +154,7 @@ ALGORITHMS: dict[str, type[GaussSeidel] | type[Jacobi]] = {
 @dataclass
 class Execution:
     """Owns the slaves, their coupling and the clock; runs initialisation, then n_steps of the
-    algorithm."""
+    algorithm, or with `control` the steps that control chooses up to the same stop time."""
 
     slaves: dict[str, Slave]
     coupling: Coupling
@@ -157,11 +164,26 @@ class Execution:
     algorithm: Algorithm
     observers: list[Observer] = field(default_factory=list)
     manipulators: list[Manipulator] = field(default_factory=list)
+    #: picks each step and rolls rejected ones back (orchestrator.run.control.StepController)
+    control: Any = None
     steps_done: int = 0
     wall_seconds: float = 0.0
+    #: the end of the last accepted step [s] (what the observers record)
+    now: float = 0.0
+    #: the step being taken [s] (inputs ramp over it)
+    h: float = 0.0
+    #: the time between the last two exchanges [s] (inputs extrapolate with it)
+    h_previous: float = 0.0
 
     def __post_init__(self) -> None:
         self.coupling = self.coupling.fresh()
+        self.now = self.start_time
+        self.h = self.h_previous = self.step_size
+
+    @property
+    def stop_time(self) -> float:
+        """t0 + n_steps·h [s]."""
+        return self.time(self.n_steps)
 
     def time(self, k: int) -> float:
         """t_k = t0 + k·h [s]."""
@@ -180,7 +202,7 @@ class Execution:
         second-order extrapolation over the coming step; zero before two exchanges differ)."""
         assert link.last is not None and link.previous is not None
         self.slaves[link.dst].set_rates(
-            link.dst_names, (link.last - link.previous) / self.step_size
+            link.dst_names, (link.last - link.previous) / self.h_previous
         )
 
     def ramp(self, link: Link) -> None:
@@ -188,7 +210,7 @@ class Execution:
         source's outputs now, over h (fmi2SetRealInputDerivatives: a first-order hold)."""
         assert link.last is not None
         values = self.slaves[link.src].get(link.src_names)
-        self.slaves[link.dst].set_rates(link.dst_names, (values - link.last) / self.step_size)
+        self.slaves[link.dst].set_rates(link.dst_names, (values - link.last) / self.h)
 
     def exchange(self) -> None:
         """Every link, in the order of the direct feedthroughs (θ → y, w± → u)."""
@@ -224,13 +246,19 @@ class Execution:
             self.initialize()
             for obs in self.observers:
                 obs.started(self)
-            for k in range(self.n_steps):
-                for man in self.manipulators:
-                    man.before_step(self, k)
-                self.algorithm.step(self, k)
-                self.steps_done = k + 1
-                for obs in self.observers:
-                    obs.stepped(self, k + 1)
+            if self.control is not None:
+                self.control.run(self)
+            else:
+                h = self.step_size
+                for k in range(self.n_steps):
+                    t = self.time(k)
+                    for man in self.manipulators:
+                        man.before_step(self, t)
+                    self.algorithm.step(self, t, h)
+                    self.steps_done = k + 1
+                    self.now = self.time(k + 1)
+                    for obs in self.observers:
+                        obs.stepped(self, k + 1)
         except CoSimError as exc:
             error = exc
         self.wall_seconds = time.perf_counter() - t0

@@ -34,7 +34,7 @@ class Recorder:
         return [name for names in self.variables.values() for name in names]
 
     def _sample(self, execution: Execution, k: int) -> None:
-        self.times.append(execution.time(k))
+        self.times.append(execution.now)
         self.rows.append(
             np.concatenate(
                 [execution.slaves[slave].get(names) for slave, names in self.variables.items()]
@@ -91,19 +91,24 @@ class ProgressBar:
             self._progress = Progress(
                 TextColumn("{task.description}"),
                 BarColumn(),
-                TextColumn("t = {task.fields[t]:.2f} s"),
+                TextColumn("t = {task.fields[t]:.2f} s{task.fields[steps]}"),
                 TimeRemainingColumn(),
                 transient=True,
             )
             self._progress.start()
-            self._task = self._progress.add_task(self.label, total=execution.n_steps, t=0.0)
+            self._task = self._progress.add_task(
+                self.label, total=execution.stop_time - execution.start_time, t=0.0, steps=""
+            )
             self.shown = True
-        if (
-            self._progress is not None
-            and self._task is not None
-            and (k % 20 == 0 or k == execution.n_steps)
-        ):
-            self._progress.update(self._task, completed=k, t=execution.time(k))
+        if self._progress is not None and self._task is not None and k % 20 == 0:
+            control = execution.control
+            steps = "" if control is None else f"  {control.stats.describe()}"
+            self._progress.update(
+                self._task,
+                completed=execution.now - execution.start_time,
+                t=execution.now,
+                steps=steps,
+            )
 
     def finished(self, execution: Execution, error: CoSimError | None) -> None:
         if self._progress is not None:

@@ -14,6 +14,7 @@ import numpy as np
 from orchestrator.errors import CoSimError
 from orchestrator.fmu.extract import extracted, fresh_folder, place_files
 from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
+from orchestrator.run.control import TICKS, StepController, StepStats, error_variables, resample
 from orchestrator.run.coupling import (
     MODEL_CLASSES,
     SHARED_PARAMETERS,
@@ -35,7 +36,7 @@ from orchestrator.run.observers import ProgressBar, Recorder, write_results_csv
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from orchestrator.config.scenario import Case, Scenario
+    from orchestrator.config.scenario import Case, MasterSettings, Scenario
 
 
 class Engine(StrEnum):
@@ -60,6 +61,8 @@ class CaseRun:
     #: Seconds inside the slaves' calls: FMI calls, or the models' for the direct engine.
     slave_call_seconds: float = 0.0
     log: list[LogRecord] = field(default_factory=list)
+    #: accepted and rejected steps, the smallest and largest h (fixed steps: none rejected)
+    steps: StepStats = field(default_factory=lambda: StepStats())
 
     @property
     def ok(self) -> bool:
@@ -182,7 +185,12 @@ def run_case(
             sink(record)
 
     layouts = layouts_for(m.n_agents, m.profile_points)
-    substeps = 1 if engine == Engine.fmi else (direct_substeps or m.direct_substeps)
+    control = None
+    if m.step_control is not None:
+        control = StepController(m.step_control, error_variables(m.step_control, layouts))
+    substeps = (
+        1 if engine == Engine.fmi or control is not None else (direct_substeps or m.direct_substeps)
+    )
     recorder = Recorder(recorded_variables(layouts), every=substeps)
     t0 = time.perf_counter()
     try:
@@ -190,6 +198,7 @@ def run_case(
     except CoSimError as exc:
         return CaseRun(case, engine, recorder.result(), time.perf_counter() - t0, str(exc), log=log)
     error: CoSimError | None = None
+    execution: Execution | None = None
     try:
         for slave in slaves.values():
             slave.setup(m.start_time)
@@ -209,6 +218,7 @@ def run_case(
             algorithm=make_algorithm(scheme or m.scheme, m.interpolate),
             observers=observers,
             manipulators=list(manipulators or []),
+            control=control,
         )
         error = execution.run()
     except CoSimError as exc:
@@ -220,15 +230,56 @@ def run_case(
             except CoSimError as exc:
                 error = error or exc
     calls = sum(s.call_seconds for s in slaves.values())
+    result = recorder.result()
+    if control is not None:
+        result = on_output_grid(result, m)
     return CaseRun(
         case,
         engine,
-        recorder.result(),
+        result,
         time.perf_counter() - t0,
         None if error is None else str(error),
         slave_call_seconds=calls,
         log=log,
+        steps=_steps(control, execution),
     )
+
+
+def _steps(control: StepController | None, execution: Execution | None) -> StepStats:
+    """The run's steps: the controller's record, or the fixed steps that ran."""
+    if control is not None:
+        return control.stats
+    if execution is None:
+        return StepStats()
+    return StepStats.fixed(execution.steps_done, execution.step_size)
+
+
+#: The column that says which rows of a step-controlled run are interpolated (1) and which are
+#: the end of a step (0).
+INTERPOLATED = "interpolated"
+
+
+def on_output_grid(result: np.ndarray, m: MasterSettings) -> np.ndarray:
+    """A step-controlled run's records (one row per accepted step) on the output points
+    t0 + k·step that it reached, with the column `interpolated`."""
+    times = np.asarray(result["time"], dtype=float)
+    columns = [c for c in result.dtype.names or () if c != "time"]
+    if times.size == 0:
+        grid = times
+    else:
+        reached = round((times[-1] - m.start_time) / m.step + 1e-9)
+        grid = m.start_time + np.arange(reached + 1) * m.step
+    rows = np.column_stack([result[c] for c in columns]) if columns else np.zeros((times.size, 0))
+    values, flag = resample(times, rows, grid, m.step / TICKS)
+    dtype = (
+        [("time", np.float64)] + [(c, np.float64) for c in columns] + [(INTERPOLATED, np.float64)]
+    )
+    out = np.zeros(grid.size, dtype=dtype)
+    out["time"] = grid
+    for j, c in enumerate(columns):
+        out[c] = values[:, j]
+    out[INTERPOLATED] = flag
+    return out
 
 
 def initial_inputs(case: Case) -> dict[str, dict[str, float]]:

@@ -102,8 +102,7 @@ class HostExchange:
         self.ops = ops
         self.pending: dict[str, list[tuple[Link, np.ndarray]]] = {"plant": [], "agents": []}
 
-    def step(self, execution: Execution, k: int) -> None:
-        t, h = execution.time(k), execution.step_size
+    def step(self, execution: Execution, t: float, h: float) -> None:
         slaves = execution.slaves
         links = {_role(link): link for link in execution.coupling.links}
         for op, arg in self.ops:
