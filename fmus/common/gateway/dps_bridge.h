@@ -22,14 +22,16 @@
  *
  * Python start-up: resources/dps_python.txt
  * -----------------------------------------
- * One "key=value" per line, written by the build (orchestrator/build.py); unknown keys are
- * ignored, so later versions can add some:
+ * One "key=value" per line, written by the build (orchestrator/fmu/gateway.py, and
+ * orchestrator/fmu/standalone.py for a standalone FMU); unknown keys are ignored, so later
+ * versions can add some:
  *
  *   version=3.11        major.minor of the Python the bridge was compiled for (required)
  *   libpython=PATH      the libpython to open in a host without Python
  *   home=PATH           that Python's home (sys.prefix) for an interpreter we start
  *   standalone=0|1      1: the FMU carries its own interpreter (see below); default 0
  *   path=PATH           standalone only, repeatable: the module search path, in order
+ *   preload=PATH        standalone only, repeatable: a library opened before libpython, in order
  *
  * Default FMUs (standalone=0; paths absolute, those of the build machine):
  *   - In a process that already has a Python (Py_IsInitialized is found in the global scope,
@@ -45,14 +47,20 @@
  *     with PyConfig_InitPythonConfig, home = `home` (or the derived prefix) unless PYTHONHOME is
  *     set, and without Python's signal handlers (the host owns SIGINT).
  *
- * Standalone FMUs (standalone=1; libpython, home and path relative to resources/, e.g.
- *   libpython=python/lib/libpython3.11.so.1.0, home=python, path=python/lib/python3.11, ...):
- *   - In a C host the gateway opens that libpython and the bridge starts it with an isolated
- *     configuration (PyConfig_InitIsolatedConfig: no user site, no PYTHON* environment
- *     variables, safe_path), home and module_search_paths from the file, so everything it
- *     imports is inside the FMU.
+ * Standalone FMUs (standalone=1; libpython, home, path and preload relative to resources/,
+ *   e.g. libpython=python/lib/libpython3.11.so.1.0, home=python, path=python/lib/python311.zip,
+ *   preload=python/lib/libz.so.1, ...):
+ *   - In a C host the gateway first opens each preload by path (RTLD_LOCAL, in order, each after
+ *     those it needs; one whose file name, its SONAME, the process already holds is skipped), so
+ *     that the libraries libpython and the extension modules need resolve to the FMU's copies.
+ *     Then it opens that libpython (nothing else: no fallback) and the bridge starts it with an
+ *     isolated configuration (PyConfig_InitIsolatedConfig: no user site, no PYTHON* environment
+ *     variables, safe_path), no site module, no path warnings, home, program name
+ *     <home>/bin/pythonX.Y (so PATH is not searched) and module_search_paths from the file, so
+ *     everything it imports is inside the FMU.
  *   - In a Python host the host's interpreter runs the model, as for default FMUs; a different
- *     major.minor is refused at fmi2Instantiate. The bundle is never loaded next to it.
+ *     major.minor is refused at fmi2Instantiate with a message that says the FMU carries another
+ *     Python. The bundle's libpython is never loaded next to it.
  *
  * Once started by us the interpreter is never finalised (no Py_Finalize at unload or at exit:
  * finalising under the feet of the host's exit handlers was pythonfmu's use-after-free), and

@@ -496,15 +496,22 @@ static int br_start(const DpsStartOptions *options, char *err, size_t errSize)
     }
     config.parse_argv = 0;
     config.install_signal_handlers = 0; /* the host owns SIGINT */
+    if (options->standalone) {
+        /* No site: sys.path is the FMU's search path exactly (no site-packages of the prefix, no
+           .pth files), and nothing about the paths is printed on the host's stderr. */
+        config.site_import = 0;
+        config.pathconfig_warnings = 0;
+    }
     if (options->home != NULL) {
         status = PyConfig_SetBytesString(&config, &config.home, options->home);
         if (br_status_failed(status, "setting its home", err, errSize)) {
             PyConfig_Clear(&config);
             return -1;
         }
-        /* sys.executable: that Python's own, not whichever python3 comes first on PATH. */
+        /* sys.executable: that Python's own, not whichever python3 comes first on PATH. A
+           bundle has no executable: the name inside it keeps Python from searching PATH. */
         snprintf(program, sizeof program, "%s/bin/python%d.%d", options->home, PY_MAJOR_VERSION, PY_MINOR_VERSION);
-        if (access(program, X_OK) == 0) {
+        if (options->standalone || access(program, X_OK) == 0) {
             status = PyConfig_SetBytesString(&config, &config.program_name, program);
             if (br_status_failed(status, "setting its program name", err, errSize)) {
                 PyConfig_Clear(&config);

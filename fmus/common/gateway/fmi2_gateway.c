@@ -531,6 +531,8 @@ typedef struct {
     char home[PATH_MAX];
     char **paths;
     size_t nPaths;
+    char **preloads;
+    size_t nPreloads;
 } GwPythonFile;
 
 typedef const char *GwGetVersionFn(void);
@@ -564,14 +566,56 @@ static void gw_tried(char *tried, const char *what, const char *why)
     }
 }
 
+static void gw_resolve(const char *resources, const char *value, char *out, size_t size);
+
+static void gw_free_list(char ***list, size_t *n)
+{
+    for (size_t i = 0; i < *n; ++i) {
+        free((*list)[i]);
+    }
+    free(*list);
+    *list = NULL;
+    *n = 0;
+}
+
 static void gw_python_file_free(GwPythonFile *file)
 {
-    for (size_t i = 0; i < file->nPaths; ++i) {
-        free(file->paths[i]);
+    gw_free_list(&file->paths, &file->nPaths);
+    gw_free_list(&file->preloads, &file->nPreloads);
+}
+
+/* Append a copy of value to a list; 0 when out of memory. */
+static int gw_list_append(char ***list, size_t *n, const char *value)
+{
+    char **grown = realloc(*list, (*n + 1) * sizeof *grown);
+    char *entry;
+    if (grown == NULL) {
+        return 0;
     }
-    free(file->paths);
-    file->paths = NULL;
-    file->nPaths = 0;
+    *list = grown;
+    entry = strdup(value);
+    if (entry == NULL) {
+        return 0;
+    }
+    (*list)[(*n)++] = entry;
+    return 1;
+}
+
+/* Make every entry of a list absolute against resources/; 0 when out of memory. */
+static int gw_resolve_list(const char *resources, char **list, size_t n)
+{
+    for (size_t i = 0; i < n; ++i) {
+        char resolved[PATH_MAX];
+        char *copy;
+        gw_resolve(resources, list[i], resolved, sizeof resolved);
+        copy = strdup(resolved);
+        if (copy == NULL) {
+            return 0;
+        }
+        free(list[i]);
+        list[i] = copy;
+    }
+    return 1;
 }
 
 /* "p" made absolute against resources/ (standalone files name paths inside the FMU). */
@@ -614,21 +658,15 @@ static int gw_read_python_file(const char *resources, GwPythonFile *file, char *
             gw_format(home, sizeof home, "%s", line + 5);
         } else if (strncmp(line, "standalone=", 11) == 0) {
             file->standalone = strcmp(line + 11, "1") == 0;
-        } else if (strncmp(line, "path=", 5) == 0) {
-            char **grown = realloc(file->paths, (file->nPaths + 1) * sizeof *grown);
-            char *entry = strdup(line + 5);
-            if (grown == NULL || entry == NULL) {
-                free(entry);
-                if (grown != NULL) {
-                    file->paths = grown;
-                }
+        } else if (strncmp(line, "path=", 5) == 0 || strncmp(line, "preload=", 8) == 0) {
+            int isPath = strncmp(line, "path=", 5) == 0;
+            if (!(isPath ? gw_list_append(&file->paths, &file->nPaths, line + 5)
+                         : gw_list_append(&file->preloads, &file->nPreloads, line + 8))) {
                 fclose(fh);
                 gw_python_file_free(file);
                 gw_format(err, errSize, "out of memory reading %s", path);
                 return 0;
             }
-            file->paths = grown;
-            file->paths[file->nPaths++] = entry;
         }
     }
     fclose(fh);
@@ -642,18 +680,11 @@ static int gw_read_python_file(const char *resources, GwPythonFile *file, char *
         if (home[0] != '\0') {
             gw_resolve(resources, home, file->home, sizeof file->home);
         }
-        for (size_t i = 0; i < file->nPaths; ++i) {
-            char resolved[PATH_MAX];
-            char *copy;
-            gw_resolve(resources, file->paths[i], resolved, sizeof resolved);
-            copy = strdup(resolved);
-            if (copy == NULL) {
-                gw_python_file_free(file);
-                gw_format(err, errSize, "out of memory reading %s", path);
-                return 0;
-            }
-            free(file->paths[i]);
-            file->paths[i] = copy;
+        if (!gw_resolve_list(resources, file->paths, file->nPaths) ||
+            !gw_resolve_list(resources, file->preloads, file->nPreloads)) {
+            gw_python_file_free(file);
+            gw_format(err, errSize, "out of memory reading %s", path);
+            return 0;
         }
     } else {
         gw_format(file->libpython, sizeof file->libpython, "%s", libpython);
@@ -866,6 +897,36 @@ static void gw_fallback_candidates(int major, int minor, GwCandidates *list, cha
     }
 }
 
+/*
+ * A standalone FMU's preloads: the libraries its libpython and extension modules need beyond
+ * glibc and the C++ runtime, opened by path in order (each after those it needs), so that the
+ * dynamic loader resolves their names to the FMU's copies and searches nowhere else. A library
+ * the process already holds (by its SONAME, the file name) is left to the process: a second
+ * copy would not be used. Never unloaded. 0 with the reason in why.
+ */
+static int gw_preload(const GwPythonFile *file, char *why, size_t whySize)
+{
+    for (size_t i = 0; i < file->nPreloads; ++i) {
+        const char *path = file->preloads[i];
+        const char *base = strrchr(path, '/');
+        void *handle;
+        base = base ? base + 1 : path;
+        handle = dlopen(base, RTLD_NOW | RTLD_NOLOAD);
+        if (handle != NULL) {
+            dlclose(handle);
+            continue;
+        }
+        dlerror();
+        handle = dlopen(path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
+        if (handle == NULL) {
+            const char *e = dlerror();
+            gw_format(why, whySize, "its bundled library %s cannot be loaded: %s", path, e ? e : "unknown error");
+            return 0;
+        }
+    }
+    return 1;
+}
+
 typedef struct {
     char path[PATH_MAX];
 } GwLoadedLib;
@@ -988,11 +1049,21 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
         gw_version_word(getVersion, version, sizeof version);
         if (getVersion == NULL || !gw_parse_version(getVersion(), &major, &minor) || major != file.major ||
             minor != file.minor) {
-            gw_format(err, errSize,
-                      "this FMU was built for Python %d.%d, but this process already runs Python %s; "
-                      "a process can hold only one Python, so run the FMU in a Python %d.%d host "
-                      "(or a host without Python), or rebuild it with this Python",
-                      file.major, file.minor, version, file.major, file.minor);
+            if (file.standalone) {
+                /* Its bundle is never loaded next to the host's Python: one interpreter a process. */
+                gw_format(err, errSize,
+                          "this FMU carries Python %d.%d for hosts without Python, but this process already "
+                          "runs Python %s, and a process can hold only one Python: the model must run in this "
+                          "one, which is another version. Run the FMU in a Python %d.%d host or in a host "
+                          "without Python (it then starts its own), or rebuild it with this Python",
+                          file.major, file.minor, version, file.major, file.minor);
+            } else {
+                gw_format(err, errSize,
+                          "this FMU was built for Python %d.%d, but this process already runs Python %s; "
+                          "a process can hold only one Python, so run the FMU in a Python %d.%d host "
+                          "(or a host without Python), or rebuild it with this Python",
+                          file.major, file.minor, version, file.major, file.minor);
+            }
             goto fail;
         }
         /* Loaded but not started (rare): start it with the home that fits that library. */
@@ -1012,6 +1083,15 @@ static const DpsBridgeApi *gw_load(const char *resources, char *err, size_t errS
         if (list == NULL) {
             gw_format(err, errSize, "out of memory");
             goto fail;
+        }
+        if (file.standalone) {
+            char why[PATH_MAX + 512];
+            if (!gw_preload(&file, why, sizeof why)) {
+                gw_format(err, errSize, "this FMU carries its own Python %d.%d, but %s", file.major, file.minor,
+                          why);
+                free(list);
+                goto fail;
+            }
         }
         if (file.libpython[0] != '\0') {
             gw_add_candidate(list, file.libpython, file.home);
