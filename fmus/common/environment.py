@@ -4,7 +4,10 @@ A C host loads the FMU's libpython (see the gateway) with the base interpreter's
 without the virtual environment where numpy and scipy were installed. The build records that
 environment's site directories in resources/dps_environment.json; importing this module adds
 them (site.addsitedir, so their .pth files count: a .pth file in resources itself is ignored).
-It imports nothing outside the standard library, so it runs before numpy is needed.
+A standalone FMU records its bundle's site-packages there, relative to resources/: a Python
+host's interpreter then finds the FMU's packages (its own first where it has imported them);
+the bundled interpreter has it on its path already. It imports nothing outside the standard
+library, so it runs before numpy is needed.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ def add_build_environment(resources: Path) -> list[str]:
     if site.ENABLE_USER_SITE:
         own.add(site.getusersitepackages())
     added = []
-    for entry in json.loads(path.read_text(encoding="utf-8")).get("site", []):
+    for recorded in json.loads(path.read_text(encoding="utf-8")).get("site", []):
+        entry = str(resources / recorded)  # a relative entry is inside the FMU
         if entry not in sys.path and Path(entry).is_dir():
             before = list(sys.path)
             site.addsitedir(entry)  # the entry, and what its .pth files add, at the end

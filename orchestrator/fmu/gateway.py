@@ -170,13 +170,21 @@ def build_bridge(*, cc: str = "gcc") -> bytes:
     return _compile("bridge", compiler, [BRIDGE_SOURCE], includes, parts)
 
 
-def python_file_text() -> str:
-    """resources/dps_python.txt for this Python (format: fmus/common/gateway/dps_bridge.h)."""
-    lines = [f"version={sys.version_info.major}.{sys.version_info.minor}"]
+def libpython_path() -> Path | None:
+    """This Python's shared libpython, or None when it has none (built without --enable-shared)."""
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     libpython = Path(libdir) / soname
-    if sysconfig.get_config_var("Py_ENABLE_SHARED") and libpython.is_file():
+    if sysconfig.get_config_var("Py_ENABLE_SHARED") and soname and libpython.is_file():
+        return libpython
+    return None
+
+
+def python_file_text() -> str:
+    """resources/dps_python.txt for this Python (format: fmus/common/gateway/dps_bridge.h)."""
+    lines = [f"version={sys.version_info.major}.{sys.version_info.minor}"]
+    libpython = libpython_path()
+    if libpython is not None:
         lines.append(f"libpython={libpython}")
     lines += [f"home={sys.base_prefix}", "standalone=0"]
     return "\n".join(lines) + "\n"
