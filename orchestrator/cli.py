@@ -21,7 +21,15 @@ from rich.table import Table
 from orchestrator.config.scenario import Limits
 from orchestrator.config.sweep import COSTS
 from orchestrator.errors import UsageError
-from orchestrator.fmu.build import MODELS, BuildError, BuildOptions, build_fmu
+from orchestrator.fmu.build import (
+    MODELS,
+    STANDALONE_FOLDER,
+    BuildError,
+    BuildOptions,
+    FmuReport,
+    build_fmu_report,
+    fmu_report,
+)
 from orchestrator.fmu.slave import LogRecord
 from orchestrator.run.runner import Engine
 
@@ -78,9 +86,26 @@ def _limits(
     return Limits(max_steps, max_internal_steps, max_memory, tuple(tables or ()))
 
 
-def _build(agents: int, profile_points: int, out: Path, force: bool) -> dict[str, Path]:
-    options = BuildOptions(n_agents=agents, profile_points=profile_points)
-    return {m: build_fmu(m, options, out, force=force) for m in MODELS}
+def _build(
+    agents: int, profile_points: int, out: Path, force: bool, standalone: bool = False
+) -> dict[str, FmuReport]:
+    options = BuildOptions(n_agents=agents, profile_points=profile_points, standalone=standalone)
+    return {m: build_fmu_report(m, options, out, force=force) for m in MODELS}
+
+
+def _mib(n: int) -> str:
+    return f"{n / 2**20:.1f} MiB"
+
+
+def describe_fmu(report: FmuReport) -> str:
+    """One line: the FMU, its kind, its sizes and its build time."""
+    kind = "standalone" if report.standalone else "needs Python"
+    line = f"{report.path} ({kind}): {_mib(report.zipped_bytes)}, {_mib(report.unpacked_bytes)} unpacked"
+    if report.built_now:
+        return f"{line}, built in {report.build_seconds:.1f} s"
+    if report.build_seconds == report.build_seconds:  # not NaN: its build was recorded
+        return f"{line}, unchanged (built in {report.build_seconds:.1f} s)"
+    return line
 
 
 def _sink(verbose: bool):
@@ -128,12 +153,24 @@ def summary_table(summary: dict) -> Table:
 def build(
     agents: int = typer.Option(2, "--agents", help="number of agents n"),
     profile_points: int = typer.Option(101, "--profile-points", help="profile points K"),
-    out: Path = typer.Option(DEFAULT_FMUS, "--out", help="output folder"),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        help=f"output folder (default {DEFAULT_FMUS}, standalone ones in its {STANDALONE_FOLDER}/)",
+    ),
     force: bool = typer.Option(False, "--force", help="rebuild even if nothing changed"),
+    standalone: bool = typer.Option(
+        False,
+        "--standalone",
+        help="FMUs that carry their own Python (the interpreter, the modules the model imports, "
+        "numpy): they run where no Python is installed",
+    ),
 ) -> None:
-    """Build both FMUs (skipped when the sources and options are unchanged)."""
-    for model, path in _build(agents, profile_points, out, force).items():
-        console.print(f"{model}: {path}")
+    """Build both FMUs (skipped when the sources and options are unchanged); print each one's
+    size and build time."""
+    folder = out or (DEFAULT_FMUS / STANDALONE_FOLDER if standalone else DEFAULT_FMUS)
+    for model, report in _build(agents, profile_points, folder, force, standalone).items():
+        console.print(f"{model}: {escape(describe_fmu(report))}", highlight=False)
 
 
 @app.command()
@@ -458,6 +495,12 @@ def export(
     max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
     max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
     tables: TableDirs = None,
+    standalone: bool = typer.Option(
+        False,
+        "--standalone",
+        help="export standalone FMUs (built into --fmus' standalone/ folder): they carry their "
+        "own Python",
+    ),
 ) -> None:
     """Export a case for other tools, into --out (default results/<scenario>/export/<case>):
     <case>.ssp (SSP 1.0, the system's outputs connected), <case>.flat.ssp (outputs left
@@ -469,9 +512,11 @@ def export(
 
     sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables))
     c = sc.case(case)
-    paths = fmus_for(c, fmus)
+    paths = fmus_for(c, fmus, standalone=standalone)
     out_dir = out or Path("results") / sc.name / "export" / case
     written = export_case(c, paths, out_dir)
+    for component, path in written.fmus.items():
+        console.print(f"{component}: {escape(describe_fmu(fmu_report(path)))}", highlight=False)
     m = c.master
     console.print(f"SSP: {escape(str(written.ssp))}", highlight=False)
     console.print(f"SSP for libcosim and ecos: {escape(str(written.flat_ssp))}", highlight=False)

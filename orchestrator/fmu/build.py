@@ -52,6 +52,20 @@ class BuildOptions:
             raise BuildError(f"--profile-points = {self.profile_points}: K must be 1..2000")
 
 
+#: The folder standalone FMUs are built into, beside the default ones.
+STANDALONE_FOLDER = "standalone"
+
+
+def fmu_folder(root: Path, options: BuildOptions) -> Path:
+    """Where FMUs of these options go under `root`: root itself for the default sizes, else
+    root/n<n>_K<K>; standalone FMUs in its `standalone` folder (same file names, so they never
+    replace the default ones)."""
+    base = BuildOptions()
+    same = (options.n_agents, options.profile_points) == (base.n_agents, base.profile_points)
+    out = root if same else root / f"n{options.n_agents}_K{options.profile_points}"
+    return out / STANDALONE_FOLDER if options.standalone else out
+
+
 #: The standalone build's own sources (what it bundles depends on them too).
 STANDALONE_SOURCES = tuple(
     Path(__file__).with_name(name) for name in ("standalone.py", "trace_driver.py", "elf.py")

@@ -419,21 +419,33 @@ def _select_libraries(
 # -- writing the bundle ---------------------------------------------------------------------
 
 
+#: Compiled .pyc files by (source, its size and mtime, display name): both FMUs of a build
+#: bundle mostly the same modules.
+_PYC_CACHE: dict[tuple[str, int, int, str], bytes] = {}
+
+
 def _pyc(source: Path, display: str) -> bytes:
-    """A checked-hash .pyc of `source` (no timestamp: the same source gives the same bytes)."""
-    with tempfile.TemporaryDirectory(prefix="dps_pyc_") as tmp:
-        target = Path(tmp) / "module.pyc"
+    """A checked-hash .pyc of `source` (no timestamp: the same source gives the same bytes);
+    `display` is the file name its code objects carry."""
+    st = source.stat()
+    key = (str(source), st.st_size, st.st_mtime_ns, display)
+    cached = _PYC_CACHE.get(key)
+    if cached is not None:
+        return cached
+    with tempfile.NamedTemporaryFile(prefix="dps_", suffix=".pyc") as tmp:
         try:
             py_compile.compile(
                 str(source),
-                cfile=str(target),
+                cfile=tmp.name,
                 dfile=display,
                 doraise=True,
                 invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH,
             )
         except py_compile.PyCompileError as exc:
             raise StandaloneError(f"{source} does not compile: {exc.msg}") from exc
-        return target.read_bytes()
+        data = Path(tmp.name).read_bytes()
+    _PYC_CACHE[key] = data
+    return data
 
 
 def zip_info(name: str, mode: int = 0o644) -> zipfile.ZipInfo:

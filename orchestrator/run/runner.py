@@ -276,16 +276,18 @@ def value_at(result: np.ndarray, column: str, t: float) -> float:
     return float(result[column][int(np.argmin(np.abs(times - t)))])
 
 
-def fmus_for(case: Case, fmu_dir: Path) -> dict[str, Path]:
-    """Both FMUs built for the case's n and K (skipped when already built from these sources)."""
-    from orchestrator.fmu.build import BuildOptions, build_fmu
+def fmus_for(case: Case, fmu_dir: Path, *, standalone: bool = False) -> dict[str, Path]:
+    """Both FMUs built for the case's n and K (skipped when already built from these sources):
+    in fmu_dir for the default sizes, else in fmu_dir/n<n>_K<K>; standalone ones in the
+    `standalone` folder there (fmu_folder)."""
+    from orchestrator.fmu.build import BuildOptions, build_fmu, fmu_folder
 
-    options = BuildOptions(n_agents=case.master.n_agents, profile_points=case.master.profile_points)
-    out = (
-        fmu_dir
-        if options == BuildOptions()
-        else fmu_dir / f"n{options.n_agents}_K{options.profile_points}"
+    options = BuildOptions(
+        n_agents=case.master.n_agents,
+        profile_points=case.master.profile_points,
+        standalone=standalone,
     )
+    out = fmu_folder(fmu_dir, options)
     return {model: build_fmu(model, options, out) for model in MODEL_CLASSES}
 
 
