@@ -6,8 +6,10 @@ environment's site directories in resources/dps_environment.json; importing this
 them (site.addsitedir, so their .pth files count: a .pth file in resources itself is ignored).
 A standalone FMU records its bundle's site-packages there, relative to resources/: a Python
 host's interpreter then finds the FMU's packages (its own first where it has imported them);
-the bundled interpreter has it on its path already. It imports nothing outside the standard
-library, so it runs before numpy is needed.
+the bundled interpreter has it on its path already. It records its standard library (the zip
+and lib-dynload) as `fallback`: those go last on sys.path, so that where another FMU's bundle
+started the interpreter, a module that bundle lacks is found in this one. It imports nothing
+outside the standard library, so it runs before numpy is needed.
 """
 
 from __future__ import annotations
@@ -21,10 +23,12 @@ ENVIRONMENT_FILE = "dps_environment.json"
 
 
 def add_build_environment(resources: Path) -> list[str]:
-    """Add the recorded site directories that exist and are not on sys.path; return them.
+    """Add the recorded site directories that exist and are not on sys.path, then the
+    recorded fallbacks; return them.
 
-    They go before this interpreter's own site directories, as in the build's virtual
-    environment: otherwise a C host would import the base interpreter's numpy, not the build's.
+    Site directories go before this interpreter's own, as in the build's virtual environment:
+    otherwise a C host would import the base interpreter's numpy, not the build's. Fallbacks go
+    last.
     """
     path = resources / ENVIRONMENT_FILE
     if not path.is_file():
@@ -33,7 +37,8 @@ def add_build_environment(resources: Path) -> list[str]:
     if site.ENABLE_USER_SITE:
         own.add(site.getusersitepackages())
     added = []
-    for recorded in json.loads(path.read_text(encoding="utf-8")).get("site", []):
+    recorded_file = json.loads(path.read_text(encoding="utf-8"))
+    for recorded in recorded_file.get("site", []):
         entry = str(resources / recorded)  # a relative entry is inside the FMU
         if entry not in sys.path and Path(entry).is_dir():
             before = list(sys.path)
@@ -41,6 +46,11 @@ def add_build_environment(resources: Path) -> list[str]:
             new = [p for p in sys.path if p not in before]
             at = next((i for i, p in enumerate(before) if p in own), len(before))
             sys.path[:] = [*before[:at], *new, *before[at:]]
+            added.append(entry)
+    for recorded in recorded_file.get("fallback", []):
+        entry = str(resources / recorded)
+        if entry not in sys.path and Path(entry).exists():
+            sys.path.append(entry)
             added.append(entry)
     return added
 

@@ -74,8 +74,6 @@ SEARCH_PATH = (STDLIB_ZIP, DYNLOAD, SITE)
 #: Entries of the bundle (and of the stdlib zip) carry this date: the bytes do not depend on
 #: when the FMU was built.
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-#: Always bundled whole: the codec of the host's locale is looked up by name at start-up.
-WHOLE_PACKAGES = ("encodings",)
 #: Always imported in the trace: zipimport needs zlib to read the (deflated) stdlib zip.
 STARTUP_IMPORTS = ("zlib",)
 
@@ -287,6 +285,8 @@ class Selection:
     files: dict[str, Path] = field(default_factory=dict)  # path in resources → source
     elves: dict[str, ElfInfo] = field(default_factory=dict)  # path in resources → its ELF facts
     preload: list[str] = field(default_factory=list)
+    #: the module files the trace loaded (they get .pyc files)
+    traced: set[Path] = field(default_factory=set)
     #: library → the newest symbol version needed from it, for the host libraries
     requires: dict[str, str] = field(default_factory=dict)
     modules: int = 0
@@ -298,17 +298,59 @@ def _version_key(version: str) -> tuple[Any, ...]:
     return (name, parts)
 
 
+#: Left out of a bundled package: tests, and what nothing imports at run time (C sources and
+#: headers, Cython declarations, type stubs, static libraries).
+EXCLUDED_DIRS = frozenset({"tests", "test", "idle_test", "__pycache__"})
+EXCLUDED_SUFFIXES = frozenset(
+    {".pyc", ".pyi", ".pxd", ".pyx", ".h", ".hpp", ".c", ".cpp", ".f", ".f90", ".a", ".typed"}
+)
+
+
+def _unit(name: str, file: Path, modules: dict[str, str | None]) -> Path:
+    """The import unit a module belongs to: its top-level package's folder, or the top-level
+    module's own file. (Submodules an extension module makes, such as pyexpat.errors, carry
+    its file: their unit is that of their top-level module.)"""
+    top = name.partition(".")[0]
+    top_file = modules.get(top)
+    if top_file is not None:
+        path = _real(top_file)
+        return path.parent if path.name.startswith("__init__.") else path
+    # A namespace package: the folder named after it, above the module's file.
+    levels = name.count(".") + (1 if file.name.startswith("__init__.") else 0)
+    folder = file.parents[levels - 1] if levels else file
+    if folder.name != top:
+        raise StandaloneError(f"module {name} ({file}) is in no folder named {top}")
+    return folder
+
+
+def _unit_files(unit: Path) -> list[Path]:
+    if not unit.is_dir():
+        return [unit]
+    return sorted(
+        p
+        for p in unit.rglob("*")
+        if p.is_file()
+        and not EXCLUDED_DIRS.intersection(p.relative_to(unit).parts[:-1])
+        and p.suffix not in EXCLUDED_SUFFIXES
+    )
+
+
 def select(trace: Trace, python: PythonInstallation, resources: Path) -> Selection:
-    """Decide what to copy: every module the trace loaded (by where it came from), the whole
-    packages of WHOLE_PACKAGES, data files opened under the installation, and the shared
-    libraries those need."""
+    """Decide what to copy: the import unit (the whole top-level package, or the top-level
+    module) of every module the trace loaded, data files opened under the installation, and
+    the shared libraries those need.
+
+    Whole packages, because the FMUs in one process share its one interpreter: the first that
+    imports numpy (or json, or xml) serves every other FMU's imports from that package, so each
+    FMU's copy must hold all of it. A top-level module missing from the first FMU's bundle is
+    found in another's, which `fmus.common.environment` puts on sys.path after it. Modules the
+    trace loaded get .pyc files; the rest of their packages are compiled when first imported.
+    """
     out = Selection()
     resources = _real(resources)
     refused: list[str] = []
 
     def place(path: Path, what: str) -> None:
-        if _under(path, resources) is not None:
-            return  # the FMU's own files
         rel = python.site_of(path)
         if rel is not None:
             out.files[f"{SITE}/{rel}"] = path
@@ -323,15 +365,19 @@ def select(trace: Trace, python: PythonInstallation, resources: Path) -> Selecti
             return
         refused.append(f"{what} ({path})")
 
+    units: dict[Path, str] = {}
     for name, file in sorted(trace.modules.items()):
         if name == "__main__" or file is None:
             continue
-        place(_real(file), f"module {name}")
-        out.modules += 1
-    for package in WHOLE_PACKAGES:
-        for path in sorted((python.stdlib / package).rglob("*.py")):
-            if "__pycache__" not in path.parts:
-                out.stdlib[str(_under(path, python.stdlib))] = path
+        path = _real(file)
+        if _under(path, resources) is not None:
+            continue  # the FMU's own modules
+        out.traced.add(path)
+        units.setdefault(_unit(name, path, trace.modules), name)
+    for unit, name in sorted(units.items()):
+        for path in _unit_files(unit):
+            place(path, f"module {name}")
+    out.modules = len(out.traced)
     for opened in trace.opened:
         path = _real(opened)
         if (
@@ -349,6 +395,17 @@ def select(trace: Trace, python: PythonInstallation, resources: Path) -> Selecti
         )
     _select_libraries(out, trace, python, resources)
     return out
+
+
+def _beside(info: ElfInfo, needed: str) -> Path | None:
+    """`needed` in the object's own $ORIGIN search path, where the object is now (numpy's
+    extension modules find numpy.libs/ so, also those the trace did not load)."""
+    for entry in info.search_path:
+        if entry.startswith("$ORIGIN"):
+            folder = Path(os.path.normpath(entry.replace("$ORIGIN", str(info.path.parent), 1)))
+            if (folder / needed).is_file():
+                return _real(folder / needed)
+    return None
 
 
 def _select_libraries(
@@ -384,11 +441,11 @@ def _select_libraries(
         for needed in info.needed:
             if needed in SYSTEM_LIBRARIES or any(e.name == needed for e in out.elves.values()):
                 continue
-            found = mapped.get(needed)
+            found = _beside(info, needed) or mapped.get(needed)
             if found is None:
                 raise StandaloneError(
-                    f"{info.path} needs {needed}, which the traced run did not load, so the "
-                    "bundle cannot carry it"
+                    f"{info.path} needs {needed}, which is neither in its own library search "
+                    "path nor loaded in the traced run, so the bundle cannot carry it"
                 )
             rel = python.site_of(found)
             dest = f"{SITE}/{rel}" if rel is not None else f"{LIB}/{needed}"
@@ -553,7 +610,7 @@ def write_bundle(
             continue
         shutil.copyfile(src, target)
         target.chmod(0o644)
-        if target.suffix == ".py" and dest.startswith(SITE + "/"):
+        if target.suffix == ".py" and dest.startswith(SITE + "/") and src in selection.traced:
             pyc = target.parent / "__pycache__" / f"{target.stem}.{cache_tag}.pyc"
             pyc.parent.mkdir(exist_ok=True)
             pyc.write_bytes(_pyc(src, dest[len(SITE) + 1 :]))
@@ -564,7 +621,7 @@ def write_bundle(
     with zipfile.ZipFile(zip_path, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, src in sorted(selection.stdlib.items()):
             zf.writestr(zip_info(name), src.read_bytes())
-            if name.endswith(".py"):
+            if name.endswith(".py") and src in selection.traced:
                 zf.writestr(zip_info(name + "c"), _pyc(src, name))
     manifest: dict[str, Any] = {
         "python": {
@@ -576,6 +633,9 @@ def write_bundle(
         "distributions": distributions,
         "traced_modules": selection.modules,
         "stdlib_modules": sum(1 for rel in selection.stdlib if rel.endswith(".py")),
+        "site_modules": sum(
+            1 for d in selection.files if d.startswith(SITE + "/") and d.endswith((".py", ".so"))
+        ),
         "search_path": list(SEARCH_PATH),
         "preload": selection.preload,
         "host_requires": selection.requires,
@@ -607,9 +667,12 @@ def python_file_text(manifest: dict[str, Any]) -> str:
 
 
 def environment_text() -> str:
-    """resources/dps_environment.json of a standalone FMU: the bundle's site-packages, relative
-    to resources/ (what a Python host's interpreter adds; see fmus/common/environment.py)."""
-    return json.dumps({"standalone": True, "site": [SITE]}, indent=2) + "\n"
+    """resources/dps_environment.json of a standalone FMU, relative to resources/: the bundle's
+    site-packages (what a Python host's interpreter puts before its own), its standard library
+    as the fallback (last on sys.path: what an interpreter another FMU's bundle started lacks;
+    see fmus/common/environment.py)."""
+    document = {"standalone": True, "site": [SITE], "fallback": [STDLIB_ZIP, DYNLOAD]}
+    return json.dumps(document, indent=2) + "\n"
 
 
 def make_standalone(folder: Path, layout: Layout) -> dict[str, Any]:
