@@ -12,6 +12,9 @@
  *   record COLUMN NAME VR
  *   run START STOP STEP
  *   out CSV_PATH
+ *   maps PATH                           (optional: a copy of /proc/self/maps after the run,
+ *                                        before the instances are freed)
+ *   first NAME                          (optional: instantiate NAME first; default plant)
  * FMU NAMEs must be "plant" and "agents".
  */
 #include <dlfcn.h>
@@ -201,6 +204,8 @@ int main(int argc, char **argv)
     char line[8192], a[4096], b[4096], c[4096], d[4096], e[4096];
     double start = 0, stop = 0, step = 0;
     char outPath[4096] = "";
+    char mapsPath[4096] = "";
+    int first = 0;
     while (fgets(line, sizeof line, plan) != NULL) {
         line[strcspn(line, "\n")] = '\0';
         if (sscanf(line, "fmu %31s %4095s %4095s %255s %255s", a, b, c, d, e) == 5) {
@@ -232,6 +237,9 @@ int main(int argc, char **argv)
             r->vr = (unsigned)strtoul(c, NULL, 10);
         } else if (sscanf(line, "run %lf %lf %lf", &start, &stop, &step) == 3) {
         } else if (sscanf(line, "out %4095s", outPath) == 1) {
+        } else if (sscanf(line, "maps %4095s", mapsPath) == 1) {
+        } else if (sscanf(line, "first %31s", a) == 1) {
+            first = fmuIndex(a);
         } else if (line[0] != '\0') {
             die("bad line: %s", line);
         }
@@ -241,8 +249,8 @@ int main(int argc, char **argv)
     if (step <= 0 || outPath[0] == '\0') die("plan needs run and out");
 
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-    for (int i = 0; i < 2; ++i) {
-        Fmu *f = &fmus[i];
+    for (int k = 0; k < 2; ++k) {
+        Fmu *f = &fmus[(first + k) % 2];
         char uri[8192];
         load(f);
         snprintf(uri, sizeof uri, "file://%s/resources", f->dir);
@@ -286,6 +294,16 @@ int main(int argc, char **argv)
         record(out, start + (double)(k + 1) * step);
     }
     fclose(out);
+    if (mapsPath[0] != '\0') {
+        /* What this process has mapped, while both instances are alive. */
+        FILE *in = fopen("/proc/self/maps", "r");
+        FILE *copy = fopen(mapsPath, "w");
+        size_t got;
+        if (in == NULL || copy == NULL) die("cannot copy /proc/self/maps to %s", mapsPath);
+        while ((got = fread(line, 1, sizeof line, in)) > 0) fwrite(line, 1, got, copy);
+        fclose(in);
+        fclose(copy);
+    }
     for (int i = 0; i < 2; ++i) {
         check(fmus[i].terminate(fmus[i].c), &fmus[i], "fmi2Terminate");
         fmus[i].freeInstance(fmus[i].c);

@@ -109,3 +109,45 @@ def test_progress_bar_appears_only_for_runs_longer_than_its_delay():
 
     assert run(0.0) is True
     assert run(60.0) is False
+
+
+def test_build_standalone_builds_into_its_folder_and_reports_sizes_and_time(
+    tmp_path, monkeypatch, capsys
+):
+    from pathlib import Path
+
+    from orchestrator import cli as cli_mod
+    from orchestrator.fmu.build import FmuReport
+
+    calls = []
+
+    def fake(model, options, out, force=False):
+        calls.append((model, options, out))
+        return FmuReport(out / f"{model}.fmu", options.standalone, 20 << 20, 60 << 20, 4.25, True)
+
+    monkeypatch.setattr(cli_mod, "build_fmu_report", fake)
+    monkeypatch.chdir(tmp_path)
+    assert cli_mod.invoke(["build", "--standalone"]) == 0
+    assert {out for _, _, out in calls} == {Path("build/fmus/standalone")}
+    assert all(options.standalone for _, options, _ in calls)
+    out = capsys.readouterr().out
+    assert "plant: build/fmus/standalone/plant.fmu (standalone): 20.0 MiB, 60.0 MiB unpacked" in out
+    assert "built in 4.2 s" in out
+
+
+def test_export_standalone_exports_the_standalone_build(tmp_path, monkeypatch, paper_fmus):
+    from orchestrator import cli as cli_mod
+    from orchestrator.run import runner
+
+    asked = []
+
+    def fake(case, fmu_dir, *, standalone=False):
+        asked.append(standalone)
+        return paper_fmus
+
+    monkeypatch.setattr(runner, "fmus_for", fake)
+    args = ["export", str(ROOT / "scenarios" / "paper.toml"), "--case", "mobile"]
+    assert cli_mod.invoke([*args, "--out", str(tmp_path / "a"), "--standalone"]) == 0
+    assert cli_mod.invoke([*args, "--out", str(tmp_path / "b")]) == 0
+    assert asked == [True, False]
+    assert (tmp_path / "a" / "mobile.ssp").is_file()

@@ -50,6 +50,7 @@ from unittest import mock
 import numpy as np
 import pytest
 from helpers import PAPER, ROOT
+from no_python import run_without_python
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.export.systems import export_case
@@ -293,25 +294,31 @@ def ecos_cli(tmp_path_factory) -> Path:
     return exe
 
 
+def ecos_command(ecos_cli: Path, ssp: Path, case) -> list[str]:
+    """`ecos simulate` of an exported .ssp with the case's step and parameter set."""
+    m = case.master
+    return [
+        str(ecos_cli),
+        "simulate",
+        "--path",
+        str(ssp),
+        "--stepSize",
+        repr(m.step),
+        # ecos steps while t + h <= stop with t summed in floating point: half a step more
+        # gives every step.
+        "--stopTime",
+        repr(m.stop_time + m.step / 2),
+        "--parameterSet",
+        case.name,
+        "--logLevel",
+        "warn",
+    ]
+
+
 def test_ecos_command_line(case, exported, paper_fmus, ecos_cli, tmp_path):
     m = case.master
     res = subprocess.run(
-        [
-            str(ecos_cli),
-            "simulate",
-            "--path",
-            str(exported.flat_ssp),
-            "--stepSize",
-            repr(m.step),
-            # ecos steps while t + h <= stop with t summed in floating point: half a step more
-            # gives every step.
-            "--stopTime",
-            repr(m.stop_time + m.step / 2),
-            "--parameterSet",
-            case.name,
-            "--logLevel",
-            "warn",
-        ],
+        ecos_command(ecos_cli, exported.flat_ssp, case),
         cwd=tmp_path,
         env=HOST_ENV,
         capture_output=True,
@@ -410,3 +417,65 @@ def test_sofirpy(case, exported, paper_fmus, tmp_path):
     got, where = worst(host, mine, slice(None), compared())
     note("sofirpy", case.name, got, where)
     assert got <= TOL
+
+
+# -- standalone FMUs (`dps-cosim export --standalone`) -----------------------------------------
+# On one case: the same host on the default export and on the standalone one must agree bit for
+# bit. libcosimpy and ecospy run the FMUs inside a Python process (a Python host: the host's
+# interpreter runs the model); the `ecos` command line is a C++ host without Python, run where
+# no Python can be found (tests/no_python.py).
+
+
+@pytest.fixture(scope="module")
+def standalone_exports(paper_fmus, standalone_fmus, tmp_path_factory):
+    case = short_case("mobile")
+    return case, {
+        kind: export_case(case, fmus, tmp_path_factory.mktemp(f"export_{kind}"))
+        for kind, fmus in (("default", paper_fmus), ("standalone", standalone_fmus))
+    }
+
+
+def test_libcosim_runs_the_standalone_fmus_as_the_default_ones(standalone_exports, tmp_path):
+    case, exports = standalone_exports
+    out = {}
+    for kind, exported in exports.items():
+        out[kind] = tmp_path / f"{kind}.csv"
+        run_host("libcosim", str(exported.osp), str(out[kind]), str(case.master.n_steps), *COMPARED)
+    assert out["standalone"].read_text() == out["default"].read_text()  # 17 digits each
+    assert len(read_host_csv(out["standalone"])["time"]) == case.master.n_steps
+
+
+def test_ecos_runs_the_standalone_fmus_as_the_default_ones(standalone_exports, tmp_path):
+    """ecospy's library at full precision."""
+    case, exports = standalone_exports
+    out = {}
+    m = case.master
+    for kind, exported in exports.items():
+        out[kind] = tmp_path / f"{kind}.csv"
+        args = (str(m.n_steps), repr(m.step), case.name, *COMPARED)
+        run_host("ecos", str(exported.flat_ssp), str(out[kind]), *args)
+    assert out["standalone"].read_text() == out["default"].read_text()
+
+
+def test_the_ecos_command_line_runs_the_standalone_fmus_where_no_python_can_be_found(
+    standalone_exports, ecos_cli, tmp_path
+):
+    case, exports = standalone_exports
+    csv = {}
+    for kind, exported in exports.items():
+        work = tmp_path / kind
+        work.mkdir()
+        command = ecos_command(ecos_cli, exported.flat_ssp, case)
+        if kind == "default":  # needs a Python: run as the tests above do
+            res = subprocess.run(
+                command, cwd=work, env=HOST_ENV, capture_output=True, text=True, timeout=300
+            )
+        else:
+            res, how = run_without_python(command, "ecos command line", cwd=work, timeout=300)
+            print(f"\necos, standalone FMUs, {how}")
+        assert res.returncode == 0, (
+            f"{kind}: exit {res.returncode}\n{res.stdout[-2000:]}\n{res.stderr[-4000:]}"
+        )
+        csv[kind] = (work / f"{exported.flat_ssp.stem}.csv").read_text()
+    assert csv["standalone"] == csv["default"]
+    assert len(csv["standalone"].splitlines()) == case.master.n_steps + 2  # header, t0..tN

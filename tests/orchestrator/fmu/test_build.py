@@ -5,11 +5,19 @@ from __future__ import annotations
 import builtins
 import time
 import zipfile
+from pathlib import Path
 
 import pytest
 
 from orchestrator.fmu import build as build_mod
-from orchestrator.fmu.build import BuildError, BuildOptions, build_fmu, build_key
+from orchestrator.fmu.build import (
+    BuildError,
+    BuildOptions,
+    build_fmu,
+    build_fmu_report,
+    build_key,
+    fmu_folder,
+)
 
 
 def test_second_build_is_skipped_by_its_key(tmp_path):
@@ -24,6 +32,25 @@ def test_second_build_is_skipped_by_its_key(tmp_path):
     with zipfile.ZipFile(first) as z:
         names = z.read("modelDescription.xml").decode()
     assert "w_profile[11]" in names and "w_profile[12]" not in names
+
+
+def test_a_build_records_its_wall_time_and_sizes(tmp_path):
+    first = build_fmu_report("plant", BuildOptions(2, 16), tmp_path)
+    assert first.built_now and first.build_seconds > 0 and not first.standalone
+    assert 0 < first.zipped_bytes < first.unpacked_bytes
+    again = build_fmu_report("plant", BuildOptions(2, 16), tmp_path)
+    assert not again.built_now and again.build_seconds == first.build_seconds
+
+
+def test_standalone_fmus_are_another_build_in_a_folder_of_their_own():
+    assert build_key("plant", BuildOptions(2, 11)) != build_key(
+        "plant", BuildOptions(2, 11, standalone=True)
+    )
+    root = Path("build/fmus")
+    assert fmu_folder(root, BuildOptions()) == root
+    assert fmu_folder(root, BuildOptions(standalone=True)) == root / "standalone"
+    assert fmu_folder(root, BuildOptions(3, 101)) == root / "n3_K101"
+    assert fmu_folder(root, BuildOptions(3, 101, standalone=True)) == root / "n3_K101/standalone"
 
 
 def test_a_failing_pythonfmu_build_reports_its_own_message(tmp_path, monkeypatch):

@@ -7,6 +7,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import fmpy
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 from helpers import ROOT
+from no_python import foreign_mappings, run_without_python
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.run.coupling import CONNECTIONS
@@ -157,3 +159,52 @@ def test_c_host_paths_are_never_shell_text(c_host, paper_fmus, tmp_path):
     assert "5 steps done" in res.stdout
     assert not list(tmp_path.rglob("PWNED*")), "a path was run as a shell command"
     assert (hostile / "plant" / "modelDescription.xml").is_file()
+
+
+def test_standalone_fmus_run_where_no_python_can_be_found(
+    c_host, paper_fmus, standalone_fmus, tmp_path
+):
+    """The standalone FMUs in the C host, with every Python of the machine hidden (see
+    tests/no_python.py), give the default FMUs' outputs bit for bit; the host maps no libpython,
+    extension module or library from outside the FMUs' folders (but glibc and the C++
+    runtime)."""
+    case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
+    case = dataclasses.replace(
+        case,
+        master=dataclasses.replace(
+            case.master, stop_time=1.0, scheme="gauss-seidel", interpolate=False
+        ),
+    )
+    runs = {}
+    for kind, fmus in (("default", paper_fmus), ("standalone", standalone_fmus)):
+        work = tmp_path / kind
+        work.mkdir()
+        plan = write_plan(case, fmus, work, 1.0, case.master.step)
+        with plan.open("a") as fh:
+            # The agents FMU first: its bundle starts the interpreter, which then serves the
+            # plant's imports too (numpy.fft, which the agents' model never imports).
+            fh.write(f"maps {work / 'maps.txt'}\nfirst agents\n")
+        runs[kind] = work, plan
+    work, plan = runs["default"]
+    env = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"), "LANG": "C.UTF-8"}
+    res = subprocess.run([str(c_host), str(plan)], env=env, capture_output=True, text=True)
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
+    work, plan = runs["standalone"]
+    res, how = run_without_python([str(c_host), str(plan)], "C host (tests/chost/fmi_host.c)")
+    print(f"\nstandalone FMUs in the C host, {how}")
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
+    assert "100 steps done" in res.stdout
+    # Bit for bit: the host prints every value with 17 significant digits.
+    default_csv = (runs["default"][0] / "c_host.csv").read_text()
+    assert (work / "c_host.csv").read_text() == default_csv
+    maps = (work / "maps.txt").read_text()
+    assert foreign_mappings(maps, [work / "plant", work / "agents"], c_host) == []
+    # What ran is the agents' bundle (the first FMU instantiated starts it; the plant's FMU
+    # finds that interpreter): its libpython, numpy and the libraries it preloaded.
+    bundle = work / "agents" / "resources" / "python"
+    for name in (f"libpython{sys.version_info.major}.{sys.version_info.minor}.so", "libz.so.1"):
+        assert f"{bundle}/lib/{name}" in maps, name
+    assert (
+        f"{bundle}/lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/numpy/fft/"
+        in maps
+    )
