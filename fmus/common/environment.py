@@ -8,8 +8,10 @@ A standalone FMU records its bundle's site-packages there, relative to resources
 host's interpreter then finds the FMU's packages (its own first where it has imported them);
 the bundled interpreter has it on its path already. It records its standard library (the zip
 and lib-dynload) as `fallback`: those go last on sys.path, so that where another FMU's bundle
-started the interpreter, a module that bundle lacks is found in this one. It imports nothing
-outside the standard library, so it runs before numpy is needed.
+started the interpreter, a module that bundle lacks is found in this one. Importing this
+module adds the environment of the FMU it came from (the first FMU's, when several share an
+interpreter); every model instance adds its own FMU's as well (fmus.common.slave). It imports
+nothing outside the standard library, so it runs before numpy is needed.
 """
 
 from __future__ import annotations

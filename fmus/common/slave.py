@@ -26,6 +26,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from fmus.common.environment import add_build_environment
 from fmus.common.errors import ConfigError, InputError
 from fmus.common.state import FmuStateError, state_from_bytes, state_to_bytes
 
@@ -101,6 +102,10 @@ class TableSlave(Fmi2Slave):
         logger: object = None,
     ) -> None:
         super().__init__(instance_name=instance_name, resources=resources, visible=visible)
+        if resources is not None:
+            # The interpreter may be another FMU's (the first to start one serves them all):
+            # this FMU's recorded environment goes on sys.path too (a no-op when it is there).
+            add_build_environment(Path(resources))
         self.description = self.model_class.summary
         self.error: str | None = None
         self.model = self.model_class(build_sizes(resources), Path(resources or "."))
