@@ -35,7 +35,7 @@ while [ "$n" -gt 0 ]; do mount -t tmpfs -o size=1m,mode=755 none "$1"; shift; n=
 n=$1; shift
 while [ "$n" -gt 0 ]; do mount --bind /dev/null "$1"; shift; n=$((n - 1)); done
 for p in python3 python "python$DPS_MAJOR_MINOR"; do
-    if "$p" -c pass >/dev/null 2>&1; then echo "no-python namespace: $p still runs" >&2; exit 97; fi
+    if env -u PYTHONHOME -u PYTHONPATH "$p" -c pass >/dev/null 2>&1; then echo "no-python namespace: $p still runs" >&2; exit 97; fi
 done
 exec "$@"
 """
@@ -86,12 +86,18 @@ def namespace_refusal() -> str | None:
 
 
 def run_without_python(
-    command: list[str], test: str, *, cwd: Path | None = None, timeout: float = 600
+    command: list[str],
+    test: str,
+    *,
+    cwd: Path | None = None,
+    timeout: float = 600,
+    env: dict[str, str] | None = None,
 ) -> tuple[subprocess.CompletedProcess, str]:
     """Run `command` where no Python can be found (or, where namespaces are refused, as it
-    is); returns the result and which of the two it was, as recorded in CHECKS."""
+    is), with ENV and `env`; returns the result and which of the two it was, as recorded in
+    CHECKS."""
     refusal = namespace_refusal()
-    env = dict(ENV, DPS_MAJOR_MINOR=_major_minor())
+    env = dict(ENV, **(env or {}), DPS_MAJOR_MINOR=_major_minor())
     if refusal is None:
         h = hidden()
         argv = ["unshare", "-m", "sh", "-c", _SCRIPT, "sh", str(len(h.folders)), *h.folders]

@@ -165,9 +165,9 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
     c_host, paper_fmus, standalone_fmus, tmp_path
 ):
     """The standalone FMUs in the C host, with every Python of the machine hidden (see
-    tests/no_python.py), give the default FMUs' outputs bit for bit; the host maps no libpython,
-    extension module or library from outside the FMUs' folders (but glibc and the C++
-    runtime)."""
+    tests/no_python.py) and PYTHON* variables set that would break an interpreter reading them,
+    give the default FMUs' outputs bit for bit; the host maps no libpython, extension module or
+    library from outside the FMUs' folders (but glibc and the C++ runtime)."""
     case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
     case = dataclasses.replace(
         case,
@@ -190,7 +190,20 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
     res = subprocess.run([str(c_host), str(plan)], env=env, capture_output=True, text=True)
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
     work, plan = runs["standalone"]
-    res, how = run_without_python([str(c_host), str(plan)], "C host (tests/chost/fmi_host.c)")
+    # Python variables of the host's environment are not read: each of these would stop or
+    # change an interpreter that read them.
+    trap = tmp_path / "trap" / "numpy"
+    trap.mkdir(parents=True)
+    (trap / "__init__.py").write_text("raise ImportError('PYTHONPATH was read')\n")
+    python_env = {
+        "PYTHONHOME": "/nonexistent",
+        "PYTHONPATH": str(trap.parent),
+        "PYTHONSAFEPATH": "0",
+        "PYTHONUSERBASE": str(tmp_path / "trap"),
+    }
+    res, how = run_without_python(
+        [str(c_host), str(plan)], "C host (tests/chost/fmi_host.c)", env=python_env
+    )
     print(f"\nstandalone FMUs in the C host, {how}")
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
     assert "100 steps done" in res.stdout
