@@ -26,7 +26,13 @@ from orchestrator.fmu.standalone import SYSTEM_LIBRARIES
 
 #: What the tests ran, for the session summary: (test, how).
 CHECKS: list[tuple[str, str]] = []
-ENV = {"PATH": "/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"), "LANG": "C.UTF-8"}
+ENV = {
+    "PATH": "/usr/bin:/bin",
+    "HOME": os.environ.get("HOME", "/root"),
+    "LANG": "C.UTF-8",
+    # What some processors need for numpy's OpenBLAS, where the machine sets it.
+    **{k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")},
+}
 
 _SCRIPT = r"""
 set -e

@@ -1,39 +1,44 @@
 """Standalone FMUs: the model's Python, found by tracing it, bundled into the FMU's resources.
 
 A standalone FMU runs on a machine with no Python at all. Its `resources/python/` holds what the
-model needs at run time and nothing else, found by running it (`trace_fmu`), not by copying
-installations:
+model needs at run time, found by running it (`trace_fmu`), not by copying installations:
 
     resources/python/lib/libpythonX.Y.so.1.0         the interpreter (debug sections stripped)
     resources/python/lib/<soname>                    the system libraries it or the extension
                                                      modules need beyond glibc and the C++
                                                      runtime (libz, libffi, ...), preloaded
-    resources/python/lib/pythonXY.zip                the standard library modules it imports,
-                                                     with the whole `encodings` package (the
-                                                     host's locale picks the codec at start-up)
+    resources/python/lib/pythonXY.zip                the standard library's top-level modules
+                                                     and packages it imports (encodings among
+                                                     them: the interpreter imports it first)
     resources/python/lib/pythonX.Y/lib-dynload/      the standard extension modules it loads
-    resources/python/lib/pythonX.Y/site-packages/    the modules of numpy, pythonfmu, ... it
-                                                     imports, the shared libraries they map
-                                                     (numpy.libs/), each distribution's
+    resources/python/lib/pythonX.Y/site-packages/    the packages it imports (numpy) without
+                                                     their tests, the shared libraries they
+                                                     need (numpy.libs/), each distribution's
                                                      METADATA and licence files
     resources/python/LICENSE.txt                     Python's licence
     resources/dps_bundle.json                        the manifest: versions, every file with its
                                                      size and SHA-256, what the host must have
 
+pythonfmu's Python side is in resources/pythonfmu already (pythonfmu's builder puts it there).
+
 The trace (`trace_driver.py`, in a fresh `python -I -S` of the build's Python) drives the default
 build of the FMU through its own gateway and bridge, as a Python host does: every instance of
 `trace_plan` runs the whole FMI call sequence (states, serialisation, reset, refused settings,
-each choice of each String parameter). What it reports — the modules in sys.modules with their
-files, the files opened (an audit hook) and the shared objects mapped (/proc/self/maps) — is
-copied; the shared libraries are completed by their NEEDED entries, resolved to what the
-dynamic loader mapped. Pure-Python modules get checked-hash .pyc files (no timestamps), the zip
-and the manifest are sorted and dated 1980-01-01, so the same inputs give the same bytes.
+each choice of each String parameter). It reports the modules in sys.modules with their files,
+the files opened (an audit hook) and the shared objects mapped (/proc/self/maps). Each module
+is bundled with its import unit, the whole top-level package or module (`select` says why);
+the shared libraries are completed by their NEEDED entries, resolved in their own $ORIGIN
+search path or to what the dynamic loader mapped, and search paths that pointed at the build
+machine are pointed into the bundle. The modules the trace loaded get checked-hash .pyc files
+(no timestamps); the zip and the manifest are sorted and dated 1980-01-01, so the same inputs
+give the same bytes.
 
 `resources/dps_python.txt` then says `standalone=1` with the bundle's libpython, home, module
 search path and preloads (format: fmus/common/gateway/dps_bridge.h); the gateway starts that
 interpreter isolated when the host has no Python. `resources/dps_environment.json` names the
 bundle's site-packages (relative), which a Python host's interpreter puts in front of its own
-site directories, as it does for a default FMU's build environment.
+site directories, as it does for a default FMU's build environment, and its standard library
+as a fallback (fmus/common/environment.py).
 """
 
 from __future__ import annotations
@@ -142,6 +147,11 @@ def trace_plan(folder: Path, layout: Layout) -> str:
     Runs: the defaults; each other choice of each choice parameter; a refused value (NaN for
     the first Real parameter), so that the error paths are traced too.
     """
+    if " " in str(folder):  # the plan's words are separated by spaces
+        raise StandaloneError(
+            f"the trace cannot run an FMU extracted to a path with spaces: {folder} "
+            "(the build extracts it into the temporary folder: set TMPDIR to one without spaces)"
+        )
     md = ET.parse(folder / "modelDescription.xml").getroot()
     cosim = md.find("CoSimulation")
     identifier = cosim.get("modelIdentifier") if cosim is not None else None
@@ -177,10 +187,6 @@ def trace_plan(folder: Path, layout: Layout) -> str:
         elif e.var.type == "Real" and not refused:
             lines.append(f"run refused r:{e.vr}=nan")
             refused = True
-    if any(" " in word for word in (str(folder), identifier)):
-        raise StandaloneError(
-            f"the trace cannot run an FMU extracted to a path with spaces: {folder}"
-        )
     return "\n".join(lines) + "\n"
 
 
@@ -206,10 +212,11 @@ def trace_fmu(folder: Path, plan: str, search: Iterable[str], libraries: Iterabl
         command += [f"--path={p}" for p in search]
         command += [f"--load={lib}" for lib in libraries]
         command += [f"--import={name}" for name in STARTUP_IMPORTS]
-        env = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
         try:
+            # -I: no PYTHON* variable and no user site reach it; the rest of the environment
+            # does (OPENBLAS_CORETYPE, which some processors need for numpy's OpenBLAS).
             res = subprocess.run(
-                command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp, check=False
+                command, capture_output=True, text=True, timeout=600, cwd=tmp, check=False
             )
         except (OSError, subprocess.TimeoutExpired) as exc:
             raise StandaloneError(f"tracing the model failed: {exc}") from exc
@@ -393,7 +400,7 @@ def select(trace: Trace, python: PythonInstallation, resources: Path) -> Selecti
             "the model loaded files from outside the Python installation, its site-packages and "
             "the FMU's resources, which cannot be bundled: " + "; ".join(refused)
         )
-    _select_libraries(out, trace, python, resources)
+    _select_libraries(out, trace, python)
     return out
 
 
@@ -408,9 +415,7 @@ def _beside(info: ElfInfo, needed: str) -> Path | None:
     return None
 
 
-def _select_libraries(
-    out: Selection, trace: Trace, python: PythonInstallation, resources: Path
-) -> None:
+def _select_libraries(out: Selection, trace: Trace, python: PythonInstallation) -> None:
     """libpython, the NEEDED closure of every bundled ELF object, and the preload order."""
     mapped: dict[str, Path] = {}
     for entry in trace.maps:

@@ -39,6 +39,7 @@ from orchestrator.fmu.standalone import (
     _search_path,
     make_standalone,
     select,
+    trace_plan,
 )
 from orchestrator.run.coupling import MODEL_CLASSES, sizes_of
 from orchestrator.run.runner import run_case
@@ -159,6 +160,13 @@ def test_a_module_from_outside_the_installation_is_refused_by_name(tmp_path):
     trace = Trace(modules={"stray": "/opt/elsewhere/stray.py"}, opened=(), maps=(), statuses=(0,))
     with pytest.raises(StandaloneError, match=r"cannot be bundled: module stray \(/opt/elsewhere"):
         select(trace, PythonInstallation.current(), tmp_path)
+
+
+def test_a_folder_with_spaces_is_refused_before_anything_runs(paper_fmus, tmp_path):
+    folder = unpack(paper_fmus["plant"], tmp_path / "with space")
+    layout = Layout.of(MODEL_CLASSES["plant"].variables, sizes_of("plant", 2, 101))
+    with pytest.raises(StandaloneError, match=r"path with spaces: .*set TMPDIR"):
+        trace_plan(folder, layout)
 
 
 @pytest.mark.parametrize(
