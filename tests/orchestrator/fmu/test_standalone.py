@@ -10,6 +10,8 @@ import dataclasses
 import hashlib
 import json
 import os
+import shutil
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -227,3 +229,72 @@ def test_a_python_host_of_another_version_gets_fmi2error_and_the_reason(standalo
     assert f"this FMU carries Python {other} for hosts without Python" in message
     assert f"this process already runs Python {sys.version.split()[0]}" in message
     assert _bundle_mappings() == []
+
+
+CTYPES_HOST = Path(__file__).resolve().parents[2] / "chost" / "ctypes_host.py"
+
+
+def _other_python() -> tuple[str, str] | None:
+    """An installed Python 3 of another minor version than this one, nearest first, that runs:
+    (its executable, its version); on PATH, in pyenv's versions, or in /usr/bin, /usr/local/bin."""
+    pyenv = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
+    minors = sorted(
+        (m for m in range(6, 30) if m != sys.version_info.minor),
+        key=lambda m: abs(m - sys.version_info.minor),
+    )
+    for minor in minors:
+        name = f"python3.{minor}"
+        candidates = [shutil.which(name), *sorted(map(str, pyenv.glob(f"3.{minor}.*/bin/{name}")))]
+        candidates += [f"/usr/bin/{name}", f"/usr/local/bin/{name}"]
+        for exe in candidates:
+            if exe is None or not os.access(exe, os.X_OK):
+                continue
+            res = subprocess.run(
+                [exe, "-I", "-c", "import sys, ctypes; print(sys.version.split()[0])"],
+                capture_output=True,
+                text=True,
+                timeout=60,
+                check=False,
+            )
+            if res.returncode == 0:
+                return exe, res.stdout.strip()
+    return None
+
+
+def test_a_real_python_host_of_another_version_gets_fmi2error_and_never_crashes(
+    paper_fmus, standalone_fmus, tmp_path
+):
+    """A real Python 3.Y (not this 3.X) loads both kinds of FMU through ctypes as fmpy does:
+    fmi2Instantiate returns NULL and logs fmi2Error with both versions, a second attempt does
+    the same, the process exits normally and never maps the standalone FMU's bundle."""
+    other = _other_python()
+    if other is None:
+        pytest.skip(f"no Python 3 of another minor version than {MAJOR_MINOR} is installed")
+    exe, version = other
+    folders = {
+        kind: unpack(fmus["plant"], tmp_path / kind)
+        for kind, fmus in (("standalone", standalone_fmus), ("default", paper_fmus))
+    }
+    res = subprocess.run(
+        [exe, "-I", str(CTYPES_HOST), *map(str, folders.values())],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    print(f"\nPython {version} host ({exe}): exit {res.returncode}")
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-3000:]}"
+    out = json.loads(res.stdout)
+    assert out["version"] == version
+    expected = {
+        "standalone": f"this FMU carries Python {MAJOR_MINOR} for hosts without Python, but this "
+        f"process already runs Python {version}",
+        "default": f"this FMU was built for Python {MAJOR_MINOR}, but this process already runs "
+        f"Python {version}",
+    }
+    for kind, folder in folders.items():
+        run = out["fmus"][str(folder)]
+        assert run["instantiated"] == [False, False], (kind, run)
+        errors = [m["message"] for m in run["messages"] if m["status"] == 3]  # fmi2Error
+        assert len(errors) == 2 and all(expected[kind] in m for m in errors), (kind, run)
+    assert out["bundle_maps"] == []
