@@ -190,17 +190,43 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
     res = subprocess.run([str(c_host), str(plan)], env=env, capture_output=True, text=True)
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
     work, plan = runs["standalone"]
-    # Python variables of the host's environment are not read: each of these would stop or
-    # change an interpreter that read them.
+    # Python variables of the host's environment and the user site are not read: each of these
+    # would stop or change an interpreter that read them, and each trap leaves a mark.
+    marks = tmp_path / "marks"
+    marks.mkdir()
     trap = tmp_path / "trap" / "numpy"
     trap.mkdir(parents=True)
-    (trap / "__init__.py").write_text("raise ImportError('PYTHONPATH was read')\n")
+    (trap / "__init__.py").write_text(
+        f"open({str(marks / 'PYTHONPATH')!r}, 'w').close()\nraise ImportError('PYTHONPATH')\n"
+    )
+    user_site = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
+    for base in ("userbase", "home/.local"):  # $PYTHONUSERBASE, and ~/.local without it
+        folder = tmp_path / base / user_site
+        folder.mkdir(parents=True)
+        mark = marks / base.replace("/", "_")
+        (folder / "usercustomize.py").write_text(f"open({str(mark)!r}, 'w').close()\n")
     python_env = {
         "PYTHONHOME": "/nonexistent",
         "PYTHONPATH": str(trap.parent),
         "PYTHONSAFEPATH": "0",
-        "PYTHONUSERBASE": str(tmp_path / "trap"),
+        "PYTHONUSERBASE": str(tmp_path / "userbase"),
     }
+    # The traps work: the base interpreter (a venv's has no user site), reading its environment
+    # and user site, leaves every mark.
+    base_python = (
+        Path(sys.base_prefix) / "bin" / f"python{sys.version_info.major}.{sys.version_info.minor}"
+    )
+    for env in (python_env, {"HOME": str(tmp_path / "home")}):
+        subprocess.run(
+            [str(base_python), "-c", "import numpy"],
+            env={**env, "PYTHONHOME": sys.base_prefix},
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            timeout=60,
+        )
+    assert sorted(p.name for p in marks.iterdir()) == ["PYTHONPATH", "home_.local", "userbase"]
+    for mark in marks.iterdir():
+        mark.unlink()
     res, how = run_without_python(
         [str(c_host), str(plan)], "C host (tests/chost/fmi_host.c)", env=python_env
     )
@@ -221,3 +247,12 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
         f"{bundle}/lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/numpy/fft/"
         in maps
     )
+    # The same with no PYTHONUSERBASE: ~/.local's user site is not read either.
+    res, _ = run_without_python(
+        [str(c_host), str(plan)],
+        "C host, HOME with a user site",
+        env={"HOME": str(tmp_path / "home")},
+    )
+    assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
+    assert (work / "c_host.csv").read_text() == default_csv
+    assert sorted(p.name for p in marks.iterdir()) == []
