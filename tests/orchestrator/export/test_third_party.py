@@ -38,14 +38,17 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import io
 import itertools
 import os
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 from unittest import mock
+from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
@@ -433,6 +436,35 @@ def standalone_exports(paper_fmus, standalone_fmus, tmp_path_factory):
         kind: export_case(case, fmus, tmp_path_factory.mktemp(f"export_{kind}"))
         for kind, fmus in (("default", paper_fmus), ("standalone", standalone_fmus))
     }
+
+
+def test_a_standalone_export_carries_the_standalone_fmus_in_the_ssp_and_beside_the_osp_file(
+    standalone_exports,
+):
+    """Each exported FMU, in both .ssp archives and beside the OSP file: needsExecutionTool
+    false, its bundle's libpython and resources/dps_python.txt with standalone=1."""
+    _, exports = standalone_exports
+    exported = exports["standalone"]
+    libpython = f"resources/python/lib/libpython{sys.version_info.major}.{sys.version_info.minor}"
+
+    def check(fmu: zipfile.ZipFile, where: str) -> None:
+        md = ET.fromstring(fmu.read("modelDescription.xml"))
+        assert md.find("CoSimulation").get("needsExecutionTool") == "false", where
+        assert "standalone=1" in fmu.read("resources/dps_python.txt").decode().split(), where
+        assert any(n.startswith(libpython) for n in fmu.namelist()), where
+
+    assert set(exported.fmus) == {"plant", "agents"}
+    for path in exported.fmus.values():
+        assert path.parent == exported.osp.parent
+        with zipfile.ZipFile(path) as fmu:
+            check(fmu, str(path))
+    for ssp in (exported.ssp, exported.flat_ssp):
+        with zipfile.ZipFile(ssp) as archive:
+            members = [n for n in archive.namelist() if n.endswith(".fmu")]
+            assert len(members) == 2, (ssp, members)
+            for member in members:
+                with zipfile.ZipFile(io.BytesIO(archive.read(member))) as fmu:
+                    check(fmu, f"{ssp}!{member}")
 
 
 def test_libcosim_runs_the_standalone_fmus_as_the_default_ones(standalone_exports, tmp_path):
