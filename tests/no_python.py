@@ -5,7 +5,8 @@ this machine is hidden: a tmpfs over the build's Python prefix, the virtual envi
 /usr/lib/python3*, /usr/local/lib/python3* and the user site, /dev/null bound over every
 /usr/bin/python*, and PATH=/usr/bin:/bin; inside, before the command, it checks that no
 `python3` can be run. Where namespaces are not allowed it runs the command as it is and says
-so: the tests then rely on `foreign_mappings` alone, which reads the host's /proc/PID/maps.
+so: the tests then rely on `foreign_mappings` alone, which reads the host's /proc/PID/maps (a
+host whose maps cannot be read is then not tested without Python).
 
 Every check that ran is recorded in CHECKS, which the session's summary prints.
 """
@@ -98,10 +99,12 @@ def run_without_python(
     cwd: Path | None = None,
     timeout: float = 600,
     env: dict[str, str] | None = None,
+    maps_checked: bool = False,
 ) -> tuple[subprocess.CompletedProcess, str]:
     """Run `command` where no Python can be found (or, where namespaces are refused, as it
     is), with ENV and `env`; returns the result and which of the two it was, as recorded in
-    CHECKS."""
+    CHECKS. `maps_checked`: the caller checks the host's /proc/PID/maps (`foreign_mappings`),
+    which is then the only check where namespaces are refused."""
     refusal = namespace_refusal()
     env = dict(ENV, **(env or {}), DPS_MAJOR_MINOR=_major_minor())
     if refusal is None:
@@ -111,7 +114,9 @@ def run_without_python(
         how = f"mount namespace: {h.describe()}; PATH=/usr/bin:/bin"
     else:
         argv = command
-        how = f"no mount namespace ({refusal}): run as it is, /proc/PID/maps checked"
+        how = f"no mount namespace ({refusal}): run as it is"
+    if maps_checked:
+        how += "; the host's /proc/PID/maps checked"
     res = subprocess.run(
         argv, env=env, cwd=cwd, capture_output=True, text=True, timeout=timeout, check=False
     )

@@ -35,9 +35,14 @@ def test_in_the_namespace_no_python_runs_and_its_folders_look_empty(monkeypatch)
 def test_without_namespaces_the_command_runs_as_it_is_and_says_so(monkeypatch):
     monkeypatch.setattr(no_python, "CHECKS", [])
     monkeypatch.setattr(no_python, "namespace_refusal", lambda: "not allowed here")
-    res, how = no_python.run_without_python(["sh", "-c", 'echo "$PATH"'], "self-test")
+    res, how = no_python.run_without_python(
+        ["sh", "-c", 'echo "$PATH"'], "self-test", maps_checked=True
+    )
     assert res.stdout == "/usr/bin:/bin\n"
-    assert how == "no mount namespace (not allowed here): run as it is, /proc/PID/maps checked"
+    assert (
+        how
+        == "no mount namespace (not allowed here): run as it is; the host's /proc/PID/maps checked"
+    )
     checks = no_python.CHECKS
     assert checks == [("self-test", how)]
 

@@ -53,7 +53,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 import pytest
 from helpers import PAPER, ROOT
-from no_python import run_without_python
+from no_python import namespace_refusal, run_without_python
 
 from orchestrator.config.scenario import load_scenario
 from orchestrator.export.systems import export_case
@@ -492,6 +492,9 @@ def test_ecos_runs_the_standalone_fmus_as_the_default_ones(standalone_exports, t
 def test_the_ecos_command_line_runs_the_standalone_fmus_where_no_python_can_be_found(
     standalone_exports, ecos_cli, tmp_path
 ):
+    refusal = namespace_refusal()
+    if refusal is not None:  # its maps cannot be read (the C host's test reads its own)
+        pytest.skip(f"no mount namespace ({refusal}): ecos cannot be run without Python here")
     case, exports = standalone_exports
     csv = {}
     for kind, exported in exports.items():

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import fmpy
+import no_python
 import numpy as np
 import pytest
 from fmpy import read_model_description
@@ -162,12 +163,14 @@ def test_c_host_paths_are_never_shell_text(c_host, paper_fmus, tmp_path):
 
 
 def test_standalone_fmus_run_where_no_python_can_be_found(
-    c_host, paper_fmus, standalone_fmus, tmp_path
+    c_host, paper_fmus, standalone_fmus, tmp_path, monkeypatch
 ):
     """The standalone FMUs in the C host, with every Python of the machine hidden (see
-    tests/no_python.py) and PYTHON* variables set that would break an interpreter reading them,
-    give the default FMUs' outputs bit for bit; the host maps no libpython, extension module or
-    library from outside the FMUs' folders (but glibc and the C++ runtime)."""
+    tests/no_python.py) and PYTHON* variables and a user site set that would break or mark an
+    interpreter reading them, give the default FMUs' outputs bit for bit; the host maps no
+    libpython, extension module or library from outside the FMUs' folders (but glibc and the
+    C++ runtime). Then once more as where namespaces are refused: with every Python in sight,
+    the maps check alone."""
     case = load_scenario(ROOT / "scenarios" / "paper.toml").case("mobile")
     case = dataclasses.replace(
         case,
@@ -228,7 +231,10 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
     for mark in marks.iterdir():
         mark.unlink()
     res, how = run_without_python(
-        [str(c_host), str(plan)], "C host (tests/chost/fmi_host.c)", env=python_env
+        [str(c_host), str(plan)],
+        "C host (tests/chost/fmi_host.c)",
+        env=python_env,
+        maps_checked=True,
     )
     print(f"\nstandalone FMUs in the C host, {how}")
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
@@ -247,12 +253,17 @@ def test_standalone_fmus_run_where_no_python_can_be_found(
         f"{bundle}/lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages/numpy/fft/"
         in maps
     )
-    # The same with no PYTHONUSERBASE: ~/.local's user site is not read either.
+    # Again as where namespaces are refused: every Python of the machine in sight, the maps
+    # check alone; with no PYTHONUSERBASE, so that ~/.local's user site is the trap.
+    monkeypatch.setattr(no_python, "namespace_refusal", lambda: "the test's second run")
     res, _ = run_without_python(
         [str(c_host), str(plan)],
         "C host, HOME with a user site",
         env={"HOME": str(tmp_path / "home")},
+        maps_checked=True,
     )
     assert res.returncode == 0, f"exit {res.returncode}\n{res.stdout}\n{res.stderr[-4000:]}"
     assert (work / "c_host.csv").read_text() == default_csv
     assert sorted(p.name for p in marks.iterdir()) == []
+    maps = (work / "maps.txt").read_text()
+    assert foreign_mappings(maps, [work / "plant", work / "agents"], c_host) == []
