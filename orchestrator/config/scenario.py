@@ -38,6 +38,7 @@ from orchestrator.config.fields import Table, explain, table_model
 from orchestrator.config.report import Report
 from orchestrator.errors import UsageError
 from orchestrator.files import read_input, safe_component
+from orchestrator.run.coupling import SHARED_PARAMETERS
 
 if TYPE_CHECKING:
     from fmus.agents.config import AgentsConfig
@@ -496,6 +497,13 @@ def resolve_case(
         agents_config(agents_params, n)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [agents] {exc}") from exc
+    for key in SHARED_PARAMETERS:
+        if plant_params[key] != agents_params[key]:
+            raise ScenarioError(
+                f"case {name!r}: plant.{key} = {plant_params[key]:g} and agents.{key} = "
+                f"{agents_params[key]:g} differ: both FMUs hold {key} and it must be the same "
+                "in both tables"
+            )
     case = Case(name, description, settings, plant_params, agents_params, base_dir, roots)
     try:
         limits.check(case)

@@ -51,9 +51,20 @@ SYSTEM_OUTPUTS: tuple[tuple[str, str], ...] = (
     ("plant", "y"),
 )
 
-#: Parameters both models hold that must agree: the sensor box and the guidance law use the
-#: same half-width, and the walls the same domain.
-SHARED_PARAMETERS: tuple[str, ...] = ("l", "eps")
+#: Parameters both models hold that are each model's own numerics (its internal step and the
+#: limit on its work per call): they may differ.
+OWN_NUMERICS = frozenset({"dt_max", "max_internal_steps"})
+
+
+def _parameters(model: type[Model]) -> set[str]:
+    return {v.name for v in model.variables if v.causality == "parameter"}
+
+
+#: Parameters both models hold that must agree, from the two tables: every one but their own
+#: numerics (today l, the domain of the walls, and eps, the sensor box's half-width).
+SHARED_PARAMETERS: tuple[str, ...] = tuple(
+    sorted((_parameters(PlantModel) & _parameters(AgentsModel)) - OWN_NUMERICS)
+)
 
 #: The model of each slave name, in the order Gauss–Seidel steps them.
 MODEL_CLASSES: dict[str, type[Model]] = {"plant": PlantModel, "agents": AgentsModel}

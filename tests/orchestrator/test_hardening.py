@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from helpers import PAPER, ROOT, cli
 
+from orchestrator.config.scenario import load_scenario
 from orchestrator.files import TMP_MARK, atomic_path, remove_stale
 
 SHORT = PAPER.read_text().replace("stop_time = 20.0", "stop_time = 0.05")
@@ -232,8 +233,34 @@ def test_a_parameter_both_fmus_hold_must_agree(tmp_path):
         str(tmp_path / "o"),
         cwd=tmp_path,
     )
-    assert res.returncode == 1, res.stdout + res.stderr
-    assert "the plant's l = 1 and the agents' l = 2 differ" in res.stdout
+    # refused when the file is read, before anything runs
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "plant.l = 1 and agents.l = 2 differ" in " ".join(res.stderr.split())
+    assert not (tmp_path / "o").exists()
+
+
+def test_every_parameter_both_fmus_hold_is_checked_or_is_their_own_numerics():
+    from orchestrator.run.coupling import MODEL_CLASSES, OWN_NUMERICS, SHARED_PARAMETERS
+
+    held = [
+        {v.name for v in model.variables if v.causality == "parameter"}
+        for model in MODEL_CLASSES.values()
+    ]
+    both = held[0] & held[1]
+    assert {"l", "eps"} <= set(SHARED_PARAMETERS)
+    assert set(SHARED_PARAMETERS) | OWN_NUMERICS == both
+
+
+def test_the_master_also_refuses_fmus_that_disagree(paper_fmus):
+    """The same check on what the FMUs report, for values set behind the scenario's back."""
+    import dataclasses
+
+    from orchestrator.run.runner import run_case
+
+    case = load_scenario(PAPER).case("mobile")
+    bad = dataclasses.replace(case, agents={**case.agents, "l": 2.0})
+    run = run_case(bad, "fmi", paper_fmus)
+    assert not run.ok and "the plant's l = 1 and the agents' l = 2 differ" in str(run.error)
 
 
 # -- 7. files left half-done or behind -----------------------------------------------------------------------
@@ -285,6 +312,81 @@ def test_stale_temporary_files_and_dead_processes_extractions_are_removed(tmp_pa
     mine.mkdir()
     assert extract.remove_stale(tmp_path) == [dead]
     assert mine.is_dir() and (tmp_path / "keep.csv").is_file()
+
+
+def _hidden_temporaries(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob(f".*{TMP_MARK}*") if p.is_file()]
+
+
+def _whole(path: Path) -> None:
+    """`path` is a complete file of its kind (AssertionError or a parse error otherwise)."""
+    import json
+
+    import numpy as np
+    import PIL.Image
+
+    assert path.stat().st_size > 0, path
+    if path.suffix in (".png", ".gif"):
+        with PIL.Image.open(path) as image:
+            for frame in range(getattr(image, "n_frames", 1)):
+                image.seek(frame)
+                image.load()
+    elif path.suffix == ".json":
+        json.loads(path.read_text())
+    elif path.suffix == ".csv":
+        rows = np.genfromtxt(path, delimiter=",", names=True)
+        assert rows.size >= 1 and np.isfinite(rows["time"]).all(), path
+
+
+@pytest.mark.parametrize("phase", ["results", "figures", "gif"])
+def test_a_run_killed_while_writing_leaves_whole_files_and_the_next_run_cleans_up(
+    phase, tmp_path, paper_fmus
+):
+    """SIGKILL the moment a temporary file of the phase appears (a write under way): every
+    file under its final name is whole; the next run removes the temporaries and the killed
+    process's FMU extraction."""
+    import subprocess
+    import sys
+    import time
+
+    text = SHORT.replace("[cases.mobile]", "[cases.mobile]").replace(
+        "stop_time = 0.05", "stop_time = 0.3"
+    )
+    path = scenario(tmp_path, text)
+    out, temp = tmp_path / "o", tmp_path / "tmp"
+    temp.mkdir()
+    fmus = Path(next(iter(paper_fmus.values()))).parent
+    command = [sys.executable, "-m", "orchestrator.cli", "run", str(path), "--out", str(out)]
+    command += ["--fmus", str(fmus)]
+    env = {**os.environ, "TMPDIR": str(temp)}
+    wanted = {"results": ".results.csv", "figures": ".png", "gif": ".agents.gif"}[phase]
+    proc = subprocess.Popen(
+        command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    deadline = time.monotonic() + 300
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if out.is_dir() and any(wanted in p.name for p in _hidden_temporaries(out)):
+                proc.kill()
+                break
+            time.sleep(0.001)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == -9, f"the run ended ({proc.returncode}) before a {phase} write"
+    assert _hidden_temporaries(out), "killed during a write, so a temporary was left"
+    for f in out.rglob("*"):
+        if f.is_file() and not f.name.startswith("."):
+            _whole(f)
+    assert any(p.name.startswith(f"dps_fmus_{proc.pid}_") for p in temp.iterdir())
+
+    again = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert _hidden_temporaries(out) == []
+    assert not any(p.name.startswith(f"dps_fmus_{proc.pid}_") for p in temp.iterdir())
+    for f in out.rglob("*"):
+        if f.is_file():
+            _whole(f)
 
 
 def test_the_repository_has_no_escaped_files():
