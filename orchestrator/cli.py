@@ -7,7 +7,6 @@ whose case failed exits 1.
 
 from __future__ import annotations
 
-import shutil
 import sys
 import time
 from enum import StrEnum
@@ -255,19 +254,17 @@ def readme(
     """Copy a run's PNG figures next to the README and rewrite its results section."""
     import json
 
-    from orchestrator.files import write_text
+    from orchestrator.files import write_bytes, write_text
     from orchestrator.report.readme import replace_block, results_block
 
     summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     images.mkdir(parents=True, exist_ok=True)
     pngs = sorted((run_dir / "figures").glob("*.png"))
-    for p in pngs:
-        shutil.copy2(p, images / p.name)
     from orchestrator.report.figures import GIF_NAME
 
     gif = run_dir / "figures" / GIF_NAME
-    if gif.is_file():
-        shutil.copy2(gif, images / gif.name)
+    for p in [*pngs, *([gif] if gif.is_file() else [])]:
+        write_bytes(images / p.name, p.read_bytes())  # atomic, like every file we write
     rel = (
         images.relative_to(readme_path.parent)
         if images.is_relative_to(readme_path.parent)

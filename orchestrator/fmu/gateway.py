@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib.resources
-import os
 import re
 import shutil
 import subprocess
@@ -29,6 +28,7 @@ import zipfile
 from pathlib import Path
 
 import fmus
+from orchestrator.files import atomic_path
 
 SOURCE_DIR = Path(fmus.__file__).resolve().parent / "common" / "gateway"
 GATEWAY_SOURCE = SOURCE_DIR / "fmi2_gateway.c"
@@ -207,10 +207,7 @@ def install_gateway(fmu: Path, *, cc: str = "gcc") -> None:
         gateway = build_gateway(cc=cc)
         bridge = build_bridge(cc=cc)
 
-        handle, temp_name = tempfile.mkstemp(dir=fmu.parent, prefix=f".{fmu.name}.", suffix=".tmp")
-        os.close(handle)
-        temp_path = Path(temp_name)
-        try:
+        with atomic_path(fmu) as temp_path:
             with zipfile.ZipFile(temp_path, "w", zipfile.ZIP_DEFLATED) as target:
                 for info in source_zip.infolist():
                     # Every binary pythonfmu put in (its C++ runtime, on every platform) goes:
@@ -225,10 +222,6 @@ def install_gateway(fmu: Path, *, cc: str = "gcc") -> None:
                 python_info.compress_type = zipfile.ZIP_DEFLATED
                 target.writestr(python_info, python_file_text())
             shutil.copymode(fmu, temp_path)
-            os.replace(temp_path, fmu)
-        except BaseException:
-            temp_path.unlink(missing_ok=True)
-            raise
 
 
 def _binary_info(arcname: str, date_time: tuple[int, int, int, int, int, int]) -> zipfile.ZipInfo:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import time
 from functools import partial
 from pathlib import Path
@@ -31,8 +30,9 @@ from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
 from matplotlib.transforms import blended_transform_factory
 
+from fmus.common import names
 from orchestrator.config.report import Report
-from orchestrator.files import atomic_path, write_figure
+from orchestrator.files import atomic_path, remove_stale, write_figure
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping, Sequence
@@ -49,8 +49,6 @@ GIF_FPS = 15
 GIF_NAME = "agents.gif"
 AGENT_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive")
 TIME_COLOURS = ("black", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
-
-_INDEXED = re.compile(r"^(?P<base>[A-Za-z_]\w*)\[(?P<index>\d+)\]$")
 
 
 def load_case(run_dir: Path, case: str) -> np.ndarray | None:
@@ -73,13 +71,16 @@ def indexed_columns(results: np.ndarray, base: str) -> np.ndarray | None:
     """Stack the 1-based columns ``base[1]``, ``base[2]``, … into a (rows, count) array, or None."""
     found: dict[int, str] = {}
     for name in results.dtype.names or ():
-        match = _INDEXED.match(name)
-        if match and match["base"] == base:
-            found[int(match["index"])] = name
+        try:
+            got, index = names.split(name)
+        except names.BadNameError:
+            continue
+        if got == base and len(index) == 1:
+            found[index[0]] = name
     if not found:
         return None
-    names = [found[k] for k in sorted(found)]
-    return np.column_stack([np.asarray(results[n], dtype=float) for n in names])
+    columns = [found[k] for k in sorted(found)]
+    return np.column_stack([np.asarray(results[c], dtype=float) for c in columns])
 
 
 def nearest_rows(results: np.ndarray, times: Sequence[float]) -> list[int]:
@@ -415,6 +416,7 @@ def draw_figures(
     report = Report.of(report)
     run_dir = Path(run_dir)
     out_dir = Path(out_dir)
+    remove_stale(out_dir)  # what a killed drawing left
     wanted = dict.fromkeys([*case_names(run_dir), *report.drawn_cases()])
     cases = {c: r for c in wanted if (r := load_case(run_dir, c)) is not None}
     if not cases:

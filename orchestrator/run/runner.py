@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from orchestrator.errors import CoSimError
+from orchestrator.files import remove_stale
 from orchestrator.fmu.extract import extracted, fresh_folder, place_files
 from orchestrator.fmu.slave import FmuSlave, LogRecord, LogSink
 from orchestrator.run.control import TICKS, StepController, StepStats, error_variables, resample
@@ -359,6 +360,9 @@ def run_scenario(
     """
     names = case_names or list(scenario.cases)
     cases = [scenario.case(n) for n in names]
+    # What a killed run left half-written (hidden temporary files, never final names) goes.
+    for folder in (out_dir, *(Path(out_dir) / c.name for c in cases)):
+        remove_stale(folder)
     runs = []
     # Each FMU is extracted once per process (see fmu.extract), not once per case.
     for case in cases:
