@@ -74,7 +74,11 @@ def neighbour_mask(theta: np.ndarray, radius: float) -> np.ndarray:
 
 
 Coefficients = tuple[np.ndarray, np.ndarray, np.ndarray]
-#: (cfg, θ, y, w−, w+, ẏ, ẇ−, ẇ+) → (F0, F1, F2); rates None: F0 alone is wanted.
+#: (w−, w+) at the agents
+Pair = tuple[np.ndarray, np.ndarray]
+#: (ẏ, ẇ−, ẇ+)
+Rates = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: (cfg, θ, y, (w−, w+), (ẏ, ẇ−, ẇ+) or None) → (F0, F1, F2); rates None: F0 alone is wanted.
 FieldLaw = Callable[..., Coefficients]
 
 
@@ -110,20 +114,14 @@ def _networked(sign: float) -> FieldLaw:
     networked readings; both factors are linear in s, so F is quadratic."""
 
     def field(
-        cfg: AgentsConfig,
-        theta: np.ndarray,
-        y: np.ndarray,
-        w_minus: np.ndarray,
-        w_plus: np.ndarray,
-        y_rate: np.ndarray | None = None,
-        wm_rate: np.ndarray | None = None,
-        wp_rate: np.ndarray | None = None,
+        cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w: Pair, rates: Rates | None = None
     ) -> Any:
-        g = w_plus - w_minus if sign > 0 else w_minus - w_plus
+        g = sign * (w[1] - w[0])
         s0 = network_sum(cfg, theta, y)
-        if y_rate is None or wm_rate is None or wp_rate is None:
+        if rates is None:
             return -cfg.p * g * s0, None, None
-        dg = wp_rate - wm_rate if sign > 0 else wm_rate - wp_rate
+        y_rate, wm_rate, wp_rate = rates
+        dg = sign * (wp_rate - wm_rate)
         s1 = network_sum(cfg, theta, y_rate)
         return -cfg.p * g * s0, -cfg.p * (g * s1 + dg * s0), -cfg.p * dg * s1
 
@@ -134,20 +132,13 @@ def _corollary(sign: float) -> FieldLaw:
     """corollary1 (sign +1): F = −p r ε (w+² − w−²); as printed (−1): (w−² − w+²)."""
 
     def field(
-        cfg: AgentsConfig,
-        theta: np.ndarray,
-        y: np.ndarray,
-        w_minus: np.ndarray,
-        w_plus: np.ndarray,
-        y_rate: np.ndarray | None = None,
-        wm_rate: np.ndarray | None = None,
-        wp_rate: np.ndarray | None = None,
+        cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w: Pair, rates: Rates | None = None
     ) -> Any:
-        c = -cfg.p * config_arrays(cfg).r * cfg.eps
-        a, b = (w_plus, w_minus) if sign > 0 else (w_minus, w_plus)
-        if y_rate is None or wm_rate is None or wp_rate is None:
+        c = -sign * cfg.p * config_arrays(cfg).r * cfg.eps
+        a, b = w[1], w[0]
+        if rates is None:
             return c * (a**2 - b**2), None, None
-        da, db = (wp_rate, wm_rate) if sign > 0 else (wm_rate, wp_rate)
+        _, db, da = rates
         # c·(a² − b²) with a, b linear in s.
         return c * (a**2 - b**2), c * (2.0 * (a * da - b * db)), c * (da**2 - db**2)
 
@@ -179,7 +170,7 @@ def field_force(
     law = cfg.guidance.field
     if law is None:
         return np.zeros_like(y)
-    return law(cfg, theta, y, w_minus, w_plus)[0]
+    return law(cfg, theta, y, (w_minus, w_plus))[0]
 
 
 def field_force_coefficients(
@@ -202,7 +193,7 @@ def field_force_coefficients(
     if law is None:
         zero = np.zeros_like(y)
         return zero, zero, zero
-    return law(cfg, theta, y, w_minus, w_plus, y_rate, w_minus_rate, w_plus_rate)
+    return law(cfg, theta, y, (w_minus, w_plus), (y_rate, w_minus_rate, w_plus_rate))
 
 
 def total_force(

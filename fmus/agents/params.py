@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from fmus.agents.config import LAWS, AgentsConfig, paper_gamma
 from fmus.common.paper import paper_positions
-from fmus.common.params import ParamSpec, structured
+from fmus.common.params import ParamSpec, structured, work_limit_spec
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -54,12 +54,7 @@ AGENTS_PARAMETERS: tuple[ParamSpec, ...] = (
         "the largest interval between event checks dt_max", gt=0.0,
         doc="largest interval between checks for the wall, v_max and f_max events",
     ),
-    ParamSpec(
-        "max_internal_steps", 100_000,
-        "refuse a communication step of more event-check intervals (about a second)",
-        meaning="the limit of internal steps per communication step", ge=1, le=2**31 - 1,
-        doc="a step h needing more than this many intervals ⌈h/dt_max⌉ is refused (fmi2Error)",
-    ),
+    work_limit_spec(100_000, "event-check intervals"),
     ParamSpec(
         "m", _D.m[0], "mass m_{i} [kg], > 0", "kg", "the mass m_i", shape=("n",), gt=0.0,
         doc="mass m_i",

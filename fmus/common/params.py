@@ -186,6 +186,17 @@ def code_spec(choice: ParamSpec) -> ParamSpec:
     )
 
 
+def work_limit_spec(default: int, steps: str) -> ParamSpec:
+    """`max_internal_steps`, the bound on one fmi2DoStep's work that both models have: a step
+    h needing more than this many `steps` (⌈h/dt_max⌉ or more) is refused with fmi2Error."""
+    return ParamSpec(
+        "max_internal_steps", default,
+        f"refuse a communication step of more {steps} (about a second at the defaults)",
+        meaning="the limit of internal steps per communication step", ge=1, le=2**31 - 1,
+        doc=f"a step h needing more than this many {steps} ⌈h/dt_max⌉ is refused (fmi2Error)",
+    )  # fmt: skip
+
+
 def spec_table(specs: tuple[ParamSpec, ...]) -> dict[str, ParamSpec]:
     """{name: spec}, refusing a name declared twice."""
     table: dict[str, ParamSpec] = {}

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fmus.common.errors import ConfigError
-from fmus.common.params import ParamSpec, structured
+from fmus.common.params import ParamSpec, structured, work_limit_spec
 from fmus.plant.config import MAX_CELLS, SENSOR_MODELS, PlantConfig
 from fmus.plant.delay import (
     DELAY_KINDS,
@@ -119,12 +119,7 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         choices=SENSOR_MODELS,
         doc="sensor model: the exact box integral or the paper's two-point rule",
     ),
-    ParamSpec(
-        "max_internal_steps", 10_000,
-        "refuse a communication step of more internal steps (about a second at the defaults)",
-        meaning="the limit of internal steps per communication step", ge=1, le=2**31 - 1,
-        doc="a step h needing more than this many internal steps ⌈h/dt_max⌉ is refused (fmi2Error)",
-    ),
+    work_limit_spec(10_000, "internal steps"),
     ParamSpec(
         "max_history_mib", 2048.0,
         "refuse a delay history (n_cells, tau, dt_max) needing more memory [MiB]", "",
