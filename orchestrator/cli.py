@@ -7,11 +7,14 @@ whose case failed exits 1.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import sys
 import time
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -80,10 +83,33 @@ TableDirs = Annotated[
 ]
 
 
-def _limits(
-    max_steps: int, max_internal_steps: int, max_memory: float, tables: list[Path] | None
-) -> Limits:
-    return Limits(max_steps, max_internal_steps, max_memory, tuple(tables or ()))
+_LIMIT_OPTIONS = (
+    ("max_steps", MaxSteps, _DEFAULT_LIMITS.max_steps),
+    ("max_internal_steps", MaxInternal, _DEFAULT_LIMITS.max_internal_steps),
+    ("max_memory", MaxMemory, _DEFAULT_LIMITS.max_memory_mib),
+    ("tables", TableDirs, None),
+)
+
+
+def with_limits(command: Callable[..., None]) -> Callable[..., None]:
+    """Give a command the options --max-steps, --max-internal-steps, --max-memory and
+    --tables, declared here once; the command receives them as one `limits: Limits`."""
+    signature = inspect.signature(command)
+    options = [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=kind)
+        for name, kind, default in _LIMIT_OPTIONS
+    ]
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> None:
+        values = [kwargs.pop(name) for name, _, _ in _LIMIT_OPTIONS]
+        limits = Limits(values[0], values[1], values[2], tuple(values[3] or ()))
+        command(*args, limits=limits, **kwargs)
+
+    kept = [p for p in signature.parameters.values() if p.name != "limits"]
+    wrapper.__signature__ = signature.replace(parameters=[*kept, *options])  # type: ignore[attr-defined]
+    del wrapper.__wrapped__  # typer reads the signature above, not the command's
+    return wrapper
 
 
 def _build(
@@ -174,6 +200,7 @@ def build(
 
 
 @app.command()
+@with_limits
 def run(
     scenario: ScenarioFile,
     case: list[str] = typer.Option(None, "--case", help="case to run (repeat; default: all)"),
@@ -182,10 +209,7 @@ def run(
         Engine.fmi, "--engine", help="fmi (the FMUs through fmpy) or direct"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
-    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
-    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
-    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
-    tables: TableDirs = None,
+    limits: Limits = _DEFAULT_LIMITS,
     figures: bool = typer.Option(True, "--figures/--no-figures", help="draw the figures"),
     verbose: bool = typer.Option(False, "--verbose", help="show every FMU log message"),
 ) -> None:
@@ -195,7 +219,7 @@ def run(
     from orchestrator.report.summary import summary_dict, write_summary
     from orchestrator.run.runner import run_scenario
 
-    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables))
+    sc = load_scenario(scenario, limits)
     for name in case or []:
         sc.case(name)
     out_dir = out or Path("results") / sc.name
@@ -304,6 +328,7 @@ def docs(
 
 
 @app.command()
+@with_limits
 def analyze(
     scenario: ScenarioFile,
     case: str = typer.Option(..., "--case", help="the case to analyse"),
@@ -312,10 +337,7 @@ def analyze(
         Engine.direct, "--engine", help="engine for the trajectory: direct or fmi"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
-    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
-    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
-    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
-    tables: TableDirs = None,
+    limits: Limits = _DEFAULT_LIMITS,
     grid: int = typer.Option(25, "--grid", help="points per axis of the decay map"),
 ) -> None:
     """Theorem 1's certificate along the case's trajectory, and the frozen-position decay map
@@ -324,9 +346,7 @@ def analyze(
     from orchestrator.report.analysis import analyze_case
     from orchestrator.run.runner import fmus_for, run_case
 
-    c = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables)).case(
-        case
-    )
+    c = load_scenario(scenario, limits).case(case)
     paths = fmus_for(c, fmus) if engine == Engine.fmi else None
     run = run_case(c, engine, paths, sink=_sink(False), progress=True)
     if not run.ok:
@@ -378,6 +398,7 @@ def _best_table(result, top: int = 5) -> Table:
 
 
 @app.command()
+@with_limits
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep TOML file"),
     scheduler: str = typer.Option(
@@ -396,10 +417,7 @@ def sweep(
         None, "--cost", help="the cost runs are ranked by (default: the file's, else int_w2)"
     ),
     fmus: FmuDir = DEFAULT_FMUS,
-    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
-    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
-    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
-    tables: TableDirs = None,
+    limits: Limits = _DEFAULT_LIMITS,
     recycle: int = typer.Option(
         100, "--recycle", help="replace each worker process after this many runs (0: never)"
     ),
@@ -429,7 +447,7 @@ def sweep(
 
     if workers is not None and workers < 1:
         raise UsageError(f"--workers {workers}: at least one worker is needed")
-    sw = load_sweep(sweep_file, extra, _limits(max_steps, max_internal_steps, max_memory, tables))
+    sw = load_sweep(sweep_file, extra, limits)
     out_dir = out or Path("results") / "sweeps" / sw.name
     if (out_dir / "manifest.csv").is_file() and not resume:
         console.print(
@@ -498,15 +516,13 @@ def sweep(
 
 
 @app.command()
+@with_limits
 def export(
     scenario: ScenarioFile,
     case: str = typer.Option(..., "--case", help="the case to export"),
     out: OutDir = None,
     fmus: FmuDir = DEFAULT_FMUS,
-    max_steps: MaxSteps = _DEFAULT_LIMITS.max_steps,
-    max_internal_steps: MaxInternal = _DEFAULT_LIMITS.max_internal_steps,
-    max_memory: MaxMemory = _DEFAULT_LIMITS.max_memory_mib,
-    tables: TableDirs = None,
+    limits: Limits = _DEFAULT_LIMITS,
     standalone: bool = typer.Option(
         False,
         "--standalone",
@@ -522,7 +538,7 @@ def export(
     from orchestrator.export.systems import export_case
     from orchestrator.run.runner import fmus_for
 
-    sc = load_scenario(scenario, _limits(max_steps, max_internal_steps, max_memory, tables))
+    sc = load_scenario(scenario, limits)
     c = sc.case(case)
     paths = fmus_for(c, fmus, standalone=standalone)
     out_dir = out or Path("results") / sc.name / "export" / case
