@@ -171,9 +171,8 @@ def test_sweep_on_a_scheduler_and_workers_started_as_processes(tmp_path, fmu_dir
 def test_failed_runs_are_recorded_with_their_message_and_the_others_complete(
     tmp_path, fmu_dir, client
 ):
-    # Γ12 = 30 makes Γ indefinite (refused when the sample is resolved); plant eps = 0.04
-    # against the agents' 0.035 passes each FMU's own checks and fails the master's in the
-    # worker; p = nan is refused as not finite.
+    # Γ12 = 30 makes Γ indefinite, plant eps = 0.04 disagrees with the agents' 0.035 (both
+    # FMUs hold eps) and p = nan is not finite: each is refused when the sample is resolved.
     path = write_sweep(
         tmp_path,
         '"agents.Gamma[1,2]" = [10.0, 30.0]\n"plant.eps" = [0.035, 0.04]\n"agents.p" = [1.0, nan]',
@@ -205,8 +204,8 @@ def test_failed_runs_are_recorded_with_their_message_and_the_others_complete(
         manifest[by_values[(30.0, 0.035, 1.0)].run_id]["error"]
         == by_values[(30.0, 0.035, 1.0)].error
     )
-    # Only the samples that resolved were sent to the workers.
-    assert len(result.executed) == 2
+    # Only the sample that resolved was sent to the workers.
+    assert [o.run_id for o in result.executed] == [good.run_id]
 
 
 def test_a_worker_exception_and_a_dead_worker_are_recorded(tmp_path, fmu_dir):
@@ -243,7 +242,13 @@ def test_a_worker_exception_and_a_dead_worker_are_recorded(tmp_path, fmu_dir):
 
 
 def test_resume_does_not_redo_finished_runs(tmp_path, fmu_dir, client):
-    path = write_sweep(tmp_path, '"plant.eps" = [0.035, 0.04]\n"agents.theta0[1]" = [0.2, 0.3]')
+    # max_internal_steps = 1 against two internal steps per step (dt_max = 0.005): a sample
+    # that resolves and then fails in its worker, at the plant's first step.
+    path = write_sweep(
+        tmp_path,
+        '"plant.max_internal_steps" = [10000, 1]\n"agents.theta0[1]" = [0.2, 0.3]',
+        overrides='"master.stop_time" = 0.5\n"plant.dt_max" = 0.005',
+    )
     sweep = load_sweep(path)
     out = tmp_path / "out"
     first = run_sweep(sweep, out, client=client, fmu_dir=fmu_dir, timeout=TIMEOUT)
