@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 FMUDIR := build/fmus
 
-.PHONY: venv cofmupy fmus demo figures test lint format bench clean sysdeps
+.PHONY: venv cofmupy fmus demo figures test lint format bench fuzz clean sysdeps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -65,6 +65,14 @@ bench: fmus
 	$(BIN)/python benchmarks/cosim_vs_direct.py
 	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/runtime_memory.py --fmus $(FMUDIR)
+
+# Random trials against the built FMUs (fuzz/): FUZZ_TRIALS per FMU, each with a 30 s watchdog,
+# in two worker processes; exits non-zero when a target is missed (crash, hang, fmi2Fatal, a
+# silent non-finite output, a state round trip that is not bit-exact, any other broken promise).
+FUZZ_TRIALS ?= 1000
+FUZZ_SEED   ?= 1
+fuzz: fmus
+	$(BIN)/python -m fuzz --fmus $(FMUDIR) --trials $(FUZZ_TRIALS) --seed $(FUZZ_SEED) --workers 2 --timeout 30
 
 clean:
 	rm -rf build results .pytest_cache

@@ -1,0 +1,7 @@
+"""``python -m fuzz``: see fuzz/cli.py."""
+
+import sys
+
+from fuzz.cli import main
+
+sys.exit(main())
