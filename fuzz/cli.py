@@ -113,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--replay", nargs="+", metavar="FMU:KIND:ORDINAL:SEED", help="run only these trials"
     )
+    parser.add_argument(
+        "--trace", action="store_true", help="with --replay: print every FMI call of the trials"
+    )
     parser.add_argument("--json", type=Path, help="write every trial's result here")
     parser.add_argument("--show", type=int, default=20, help="failed trials to print in full")
     args = parser.parse_args(argv)
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown kind {unknown[0]!r}; the kinds are {', '.join(KINDS)}")
     if args.replay:
-        specs = [Spec.parse(t) for t in args.replay]
+        specs = [Spec.parse(t, args.trace) for t in args.replay]
     else:
         specs = trial_specs(list(info), kinds, args.trials, args.seed)
     work = Path(tempfile.mkdtemp(prefix="fuzz_run_"))
@@ -153,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results))
     failed = [r for r in results if r["outcome"] not in PASSING]
     print()
+    for r in results:
+        for line in r.get("trace", []):
+            print(f"  {r['fmu']}:{r['kind']}:{r['ordinal']}  {line}")
     for r in failed[: args.show]:
         token = f"{r['fmu']}:{r['kind']}:{r['ordinal']}:{r['seed']}"
         print(

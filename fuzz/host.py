@@ -44,6 +44,16 @@ def _dispatch(env: Any, instance: bytes, status: int, category: bytes, message: 
 
 _DISPATCH = fmi2CallbackLoggerTYPE(_dispatch)
 
+#: When a list, every call of every instance is described into it (--trace).
+TRACE: list[str] | None = None
+
+
+def _traced(call: Call) -> Call:
+    if TRACE is not None:
+        TRACE.append(call.describe())
+    return call
+
+
 OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
 #: fmi2StatusKind
@@ -153,12 +163,13 @@ class Instance:
         try:
             value = fn()
         except FMICallException as exc:
-            return Call(name, int(exc.status), self.log[mark:])
+            return _traced(Call(name, int(exc.status), self.log[mark:]))
         except Exception as exc:  # fmpy itself failed (e.g. fmi2Instantiate returned NULL)
-            return Call(name, ERROR, self.log[mark:], exception=f"{type(exc).__name__}: {exc}")
+            failed = f"{type(exc).__name__}: {exc}"
+            return _traced(Call(name, ERROR, self.log[mark:], exception=failed))
         messages = self.log[mark:]
         status = WARNING if any(m.status == WARNING for m in messages) else OK
-        return Call(name, status, messages, value)
+        return _traced(Call(name, status, messages, value))
 
     def raw(self, function: str, *args: Any) -> Call:
         """fmpy's ctypes function fmi2<function> of this library, called with args as given."""
@@ -166,9 +177,9 @@ class Instance:
         try:
             result = getattr(self.slave, "fmi2" + function)(*args)
         except FMICallException as exc:
-            return Call("fmi2" + function, int(exc.status), self.log[mark:])
+            return _traced(Call("fmi2" + function, int(exc.status), self.log[mark:]))
         status = OK if result is None else int(result)
-        return Call("fmi2" + function, status, self.log[mark:], result)
+        return _traced(Call("fmi2" + function, status, self.log[mark:], result))
 
     # -- life cycle -----------------------------------------------------------------------------
     def instantiate(self) -> Call:

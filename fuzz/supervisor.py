@@ -39,6 +39,8 @@ class Spec:
     kind: str
     ordinal: int
     seed: int
+    #: record every FMI call of the trial (--trace)
+    trace: bool = False
 
     @property
     def token(self) -> str:
@@ -46,12 +48,13 @@ class Spec:
         return f"{self.fmu}:{self.kind}:{self.ordinal}:{self.seed}"
 
     @classmethod
-    def parse(cls, token: str) -> Spec:
+    def parse(cls, token: str, trace: bool = False) -> Spec:
         fmu, kind, ordinal, seed = token.split(":")
-        return cls(fmu, kind, int(ordinal), int(seed))
+        return cls(fmu, kind, int(ordinal), int(seed), trace)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"fmu": self.fmu, "kind": self.kind, "ordinal": self.ordinal, "seed": self.seed}
+        spec = {"fmu": self.fmu, "kind": self.kind, "ordinal": self.ordinal, "seed": self.seed}
+        return {**spec, "trace": True} if self.trace else spec
 
 
 class WorkerDied(Exception):  # noqa: N818 (an event, not an error of ours)

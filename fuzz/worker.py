@@ -21,6 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from fuzz import host
 from fuzz.host import Fmu
 from fuzz.kinds import KINDS, prepare
 from fuzz.trials import Trial
@@ -44,6 +45,7 @@ def run_trial(fmus: dict[str, Fmu], spec: dict[str, Any]) -> dict[str, Any]:
     if kind.startswith("selftest_"):
         _self_test(kind)
     trial = Trial(fmus[spec["fmu"]], kind, int(spec["ordinal"]), int(spec["seed"]), fmus)
+    host.TRACE = [] if spec.get("trace") else None
     try:
         KINDS[kind](trial)
     except Stop:
@@ -60,6 +62,7 @@ def run_trial(fmus: dict[str, Fmu], spec: dict[str, Any]) -> dict[str, Any]:
         "calls": v.calls,
         "errors": v.errors,
         "seconds": round(time.perf_counter() - t0, 4),
+        **({"trace": host.TRACE} if host.TRACE is not None else {}),
     }
 
 

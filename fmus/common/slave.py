@@ -52,6 +52,9 @@ UNITS: dict[str, dict[str, int]] = {
     "N.s/m": {"kg": 1, "s": -1},
 }
 
+#: The key of the FMU state's metadata that holds the instance's failure, if any.
+_FAILED = "slave_error"
+
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {c.name: c for c in Fmi2Causality}
 _VARIABILITY = {v.name: v for v in Fmi2Variability}
@@ -281,13 +284,26 @@ class TableSlave(Fmi2Slave):
         return self._guard("fmi2GetString", lambda: self.model.get_string(vrs), [""] * len(vrs))
 
     def _get_fmu_state(self) -> dict[str, Any]:
-        return self._guard("fmi2GetFMUstate", self.model.get_state, {})
+        def run() -> dict[str, Any]:
+            state = self.model.get_state()
+            # The instance's own failure is part of its state: a rollback to a state taken
+            # before it (FMI's way on after fmi2Error) clears it, one taken after keeps it.
+            state["meta"][_FAILED] = self.error
+            return state
+
+        return self._guard("fmi2GetFMUstate", run, {})
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         if "error" in state:
             self.fail(f"{self.instance_name}: fmi2SetFMUstate: {state['error']}")
             return
-        self._guard("fmi2SetFMUstate", lambda: self.model.set_state(state))
+
+        def run() -> None:
+            self.model.set_state(state)
+            failed = state["meta"].get(_FAILED)
+            self.error = failed if isinstance(failed, str) else None
+
+        self._guard("fmi2SetFMUstate", run)
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:

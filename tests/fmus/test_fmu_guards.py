@@ -139,3 +139,35 @@ def test_initial_unknowns_declare_their_true_dependencies(fmu_path):
             for d in initial["theta[1]"].get("dependencies").split()
             if causality[name[int(d)]] == "input"
         ]
+
+
+def _outputs(fmu) -> list[str]:
+    return [v.name for v in fmu.md.modelVariables if v.causality == "output"]
+
+
+def test_a_rollback_after_an_error_steps_again_as_before(fmu_path):
+    # FMI 2.0: after fmi2Error, fmi2SetFMUstate to an earlier state is the way on. The
+    # instance's failure belongs to the state it happened in, not to the rolled-back one.
+    fmu = start(fmu_path, inputs=SENSED if "Agents" in fmu_path.name else None)
+    step(fmu, 0, 0.01)
+    state = fmu.slave.getFMUstate()
+    step(fmu, 1, 0.01)
+    want = fmu.get(_outputs(fmu))
+    fmu.slave.setFMUstate(state)
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.01, math.nan))
+    refused(err, "communicationStepSize")
+    fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
+    step(fmu, 1, 0.01)
+    assert fmu.get(_outputs(fmu)) == want
+    # A state taken after the failure keeps it: stepping from there is refused again.
+    with pytest.raises(FmuError):
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.02, -1.0))
+    failed = fmu.slave.getFMUstate()
+    fmu.slave.setFMUstate(state)
+    fmu.slave.setFMUstate(failed)
+    with pytest.raises(FmuError):
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.02, 0.01))
+    fmu.slave.freeFMUstate(failed)
+    fmu.slave.freeFMUstate(state)
+    fmu.free()
