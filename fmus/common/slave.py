@@ -309,10 +309,11 @@ class TableSlave(Fmi2Slave):
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
         return state_to_bytes(state)
 
-    @staticmethod
-    def _fmu_state_from_bytes(state: bytes) -> dict[str, Any]:
-        # A static method cannot log; the error travels in the state to fmi2SetFMUstate.
+    def _fmu_state_from_bytes(self, state: bytes) -> dict[str, Any]:
+        """fmi2DeSerializeFMUstate: bytes that cannot be read are refused here, with fmi2Error;
+        the error also travels in the state, for a host that sets it all the same."""
         try:
             return state_from_bytes(state)
         except FmuStateError as exc:
+            self.fail(f"{self.instance_name}: fmi2DeSerializeFMUstate: {exc}")
             return {"error": str(exc)}

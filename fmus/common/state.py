@@ -24,11 +24,22 @@ def state_to_bytes(state: dict[str, Any]) -> bytes:
 
 
 def state_from_bytes(data: bytes) -> dict[str, Any]:
-    """Inverse of state_to_bytes; raises FmuStateError on anything it cannot read."""
+    """Inverse of state_to_bytes; raises FmuStateError on anything it cannot read.
+
+    The bytes come from the host and may be anything: every failure of the readers (zipfile's
+    BadZipFile and NotImplementedError, numpy's ValueError, json's, …) is that error.
+    """
     try:
         with np.load(io.BytesIO(bytes(data)), allow_pickle=False) as npz:
             meta = json.loads(npz["__meta__"].tobytes().decode("utf-8"))
             arrays = {k[2:]: npz[k] for k in npz.files if k.startswith("a_")}
-    except (ValueError, OSError, KeyError, UnicodeDecodeError, EOFError) as exc:
-        raise FmuStateError(f"the serialized FMU state is unreadable: {exc}") from exc
+    except Exception as exc:
+        raise FmuStateError(
+            f"the serialized FMU state is unreadable: {type(exc).__name__}: {exc}"
+        ) from exc
+    if not isinstance(meta, dict):
+        raise FmuStateError(
+            f"the serialized FMU state is unreadable: its metadata is a {type(meta).__name__}, "
+            "not a JSON object"
+        )
     return {"meta": meta, "arrays": arrays}

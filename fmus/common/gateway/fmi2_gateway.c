@@ -361,6 +361,12 @@ static GatewayInstance *gw_begin(fmi2Component c, const char *call, int mask)
     return gw;
 }
 
+/* The worse of a result and of anything logged so far in the current call. */
+static fmi2Status gw_worst(const GatewayInstance *gw, fmi2Status status)
+{
+    return (int)gw->worst > (int)status ? gw->worst : status;
+}
+
 /* End of a call: the worse of the result and anything logged; fmi2Error/fmi2Fatal change state. */
 static fmi2Status gw_end(GatewayInstance *gw, fmi2Status status)
 {
@@ -1533,8 +1539,12 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
                            *FMUstate);
         }
     }
-    status = gw->api->getState(gw->slave, &py);
+    /* A model that logged an error made no state, whatever it returned. */
+    status = gw_worst(gw, gw->api->getState(gw->slave, &py));
     if (status > fmi2Warning || py == NULL) {
+        if (py != NULL) {
+            gw->api->freeState(py); /* a result that came with an error is not a state */
+        }
         return gw_end(gw, status > fmi2Warning ? status : fmi2Error);
     }
     if (state == NULL) {
@@ -1712,8 +1722,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         return gw_fail(gw, call, "the serialized FMU state is truncated or padded: %zu bytes of model state, its header says %llu",
                        size - GW_BLOB_HEADER, (unsigned long long)payload);
     }
-    status = gw->api->deserializeState(gw->slave, bytes + GW_BLOB_HEADER, size - GW_BLOB_HEADER, &py);
+    status = gw_worst(gw, gw->api->deserializeState(gw->slave, bytes + GW_BLOB_HEADER, size - GW_BLOB_HEADER, &py));
     if (status > fmi2Warning || py == NULL) {
+        if (py != NULL) {
+            gw->api->freeState(py); /* the model refused the bytes: no state to keep */
+        }
         return gw_end(gw, status > fmi2Warning ? status : fmi2Error);
     }
     if (state == NULL) {

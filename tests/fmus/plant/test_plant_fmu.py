@@ -236,3 +236,36 @@ def test_the_history_table_is_read_only_from_inside_the_resources(plant_fmu, tab
     text = " ".join(err.value.messages)
     assert err.value.status == 3 and "history_table" in text and "outside" in text, text
     assert "root:" not in text and "daemon" not in text
+
+
+def _corrupt(blob: bytes, how: str) -> bytes:
+    """A serialized state whose header (40 bytes) is intact and whose model bytes are not."""
+    body = bytearray(blob[40:])
+    if how == "crc":  # a flipped bit in an array's data: the zip CRC fails
+        body[len(body) // 2] ^= 0x10
+    elif how == "compression":  # the first entry's compression method: an unknown one
+        k = body.find(b"PK\x01\x02")
+        body[k + 10] = 0x63
+    elif how == "directory":  # the central directory's signature
+        k = body.rfind(b"PK\x01\x02")
+        body[k + 2] ^= 0xFF
+    return blob[:40] + bytes(body)
+
+
+@pytest.mark.parametrize("how", ["crc", "compression", "directory"])
+def test_corrupt_state_bytes_are_refused_when_deserialized_without_a_traceback(plant_fmu, how):
+    fmu = start(plant_fmu)
+    state = fmu.slave.getFMUstate()
+    blob = fmu.slave.serializeFMUstate(state)
+    with pytest.raises(FmuError) as err:
+        fmu.call(
+            "fmi2DeSerializeFMUstate", lambda: fmu.slave.deSerializeFMUstate(_corrupt(blob, how))
+        )
+    text = " ".join(err.value.messages)
+    assert err.value.status == 3
+    assert "fmi2DeSerializeFMUstate: the serialized FMU state is unreadable" in text, text
+    assert "Traceback" not in text, text
+    # The instance is usable again the FMI way: roll back to a good state.
+    fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
+    step(fmu, 0, 0.01)
+    fmu.free()

@@ -117,6 +117,8 @@ def test_bad_bytes_to_deserialize_are_an_error(probe_fmus, paper_fmus, tmp_path,
         # pythonfmu's own reader (json) raises: the exception is the error.
         _error(report["corrupt"], "fmi2DeSerializeFMUstate: UnicodeDecodeError")
     else:
-        # GuardedSlave keeps the reader's error in the state and reports it when it is set.
-        assert report["corrupt"][0] == 0, report["corrupt"]
-        _error(report["corrupt_set"], "fmi2SetFMUstate", "unreadable")
+        # TableSlave refuses bytes its reader cannot read when they are deserialized.
+        _error(
+            report["corrupt"], "fmi2DeSerializeFMUstate", "the serialized FMU state is unreadable"
+        )
+        assert "corrupt_set" not in report  # no state was made
