@@ -512,10 +512,29 @@ class AgentsCore:
         }
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        """Return to a state made by `snapshot`."""
-        self.theta = np.asarray(snap["theta"], dtype=float).copy()
-        self.theta_dot = np.asarray(snap["theta_dot"], dtype=float).copy()
-        self._wall_reported = {int(i) for i in snap["wall_reported"]}
+        """Return to a state made by `snapshot`; InputError("state", …) for anything it cannot
+        have made (the arrays may come from the host's bytes), and nothing changes then."""
+        n = self.cfg.n_agents
+        for key in ("theta", "theta_dot", "wall_reported"):
+            if key not in snap:
+                raise InputError("state", f"holds no {key} of the agents")
+        theta, theta_dot = np.asarray(snap["theta"]), np.asarray(snap["theta_dot"])
+        reported = np.asarray(snap["wall_reported"])
+        for key, a in (("theta", theta), ("theta_dot", theta_dot)):
+            if a.dtype.kind != "f" or a.shape != (n,) or not np.isfinite(a).all():
+                raise InputError(
+                    "state",
+                    f"holds {key} of {a.dtype} and shape {a.shape}, not {n} finite numbers",
+                )
+        if (
+            reported.dtype.kind not in "iu"
+            or reported.ndim != 1
+            or not ((reported >= 0) & (reported < n)).all()
+        ):
+            raise InputError("state", f"holds agent numbers that are not in 0..{n - 1}")
+        self.theta = theta.astype(float).copy()
+        self.theta_dot = theta_dot.astype(float).copy()
+        self._wall_reported = {int(i) for i in reported}
 
     def _inputs(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
         """(y, w−, w+[, ẏ, ẇ−, ẇ+]) as float arrays of shape (n,), checked in one pass;

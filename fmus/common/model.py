@@ -653,20 +653,83 @@ class Model(ABC):
         }
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        """Return to a state made by `get_state`, rebuilding the core from its parameters."""
-        meta, arrays = state["meta"], state["arrays"]
-        for name, store in (("reals", self.reals), ("ints", self.ints), ("bools", self.bools)):
-            if np.shape(arrays[name]) != store.shape:
-                raise InputError("state", f"holds {name} of shape {np.shape(arrays[name])}")
+        """Return to a state made by `get_state`, rebuilding the core from its parameters.
+
+        The state may come from the host's bytes (fmi2DeSerializeFMUstate): one this model
+        cannot have made is refused with InputError("state", …) saying what is wrong, and a
+        refused state, like one whose parameters or core the rebuilt core refuses, changes
+        nothing.
+        """
+        meta, arrays = self._checked_state(state)
+        saved = (
+            self.reals.copy(),
+            self.ints.copy(),
+            self.bools.copy(),
+            self.rates.copy(),
+            list(self.strings),
+            (self.start_time, self.time, self.initialized, self.core, self._fresh),
+            self.extra_state(),
+        )
+        try:
+            self._restore(meta, arrays)
+        except BaseException:
+            reals, ints, bools, rates, strings, scalars, extra = saved
+            self.reals[:], self.ints[:], self.bools[:], self.rates[:] = reals, ints, bools, rates
+            self.strings[:] = strings
+            self.start_time, self.time, self.initialized, self.core, self._fresh = scalars
+            self.after_restore(extra)
+            raise
+
+    def _checked_state(self, state: Any) -> tuple[Mapping[str, Any], Mapping[str, np.ndarray]]:
+        """The metadata and arrays of a state, each of the type and shape get_state makes."""
+
+        def bad(what: str) -> InputError:
+            return InputError("state", f"is not a state of this model: {what}")
+
+        meta = state.get("meta") if isinstance(state, dict) else None
+        arrays = state.get("arrays") if isinstance(state, dict) else None
+        if not isinstance(meta, dict) or not isinstance(arrays, dict):
+            raise bad("it has no metadata or no arrays")
+        counts = self.layout.counts
+        for name, kinds, n in (
+            ("reals", "f", counts["Real"]),
+            ("ints", "iu", counts["Integer"]),
+            ("bools", "b", counts["Boolean"]),
+            ("rates", "f", counts["Real"]),
+        ):
+            a = arrays.get(name)
+            if not isinstance(a, np.ndarray) or a.dtype.kind not in kinds or a.shape != (n,):
+                held = "nothing" if a is None else f"{np.asarray(a).dtype} of shape {np.shape(a)}"
+                raise bad(f"its {name} must be {n} values of kind {kinds!r}, not {held}")
+        strings = meta.get("strings")
+        if not (
+            isinstance(strings, list)
+            and len(strings) == counts["String"]
+            and all(isinstance(x, str) for x in strings)
+        ):
+            raise bad(
+                f"its strings must be a list of {counts['String']} strings, not {strings!r:.80}"
+            )
+        for key in ("start_time", "time"):
+            v = meta.get(key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise bad(f"its {key} = {v!r:.40} is not a finite time")
+        for key, value in {"initialized": False, "has_core": False, **self.extra_state()}.items():
+            if type(meta.get(key)) is not type(value):
+                raise bad(f"its {key} = {meta.get(key)!r:.40} is not a {type(value).__name__}")
+        return meta, arrays
+
+    def _restore(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         self.reals[:] = arrays["reals"]
         self.ints[:] = arrays["ints"]
         self.bools[:] = arrays["bools"]
         self.rates[:] = arrays["rates"]
-        self.strings[:] = [str(s) for s in meta["strings"]]
+        self.strings[:] = meta["strings"]
         self.start_time = float(meta["start_time"])
         self.time = float(meta["time"])
-        self.initialized = bool(meta["initialized"])
+        self.initialized = meta["initialized"]
         self.core = None
+        self._fresh = False
         if meta["has_core"]:
             self.core = self.make_core()
             prefix = "core_"
@@ -674,7 +737,6 @@ class Model(ABC):
                 {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
             )
         self.after_restore(meta)
-        self._fresh = False
 
     # -- what each model provides -----------------------------------------------------------------
     @abstractmethod

@@ -173,19 +173,54 @@ class PlantCore:
         }
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
-        """Return to a state taken by `snapshot` (of a core with the same configuration)."""
-        if "coefficients" not in snap:
-            raise InputError("state", "holds no sine coefficients of the field history")
-        rows = np.asarray(snap["coefficients"], dtype=float)
-        if rows.ndim != 2 or rows.shape[1] != self.cfg.n_unknowns:
+        """Return to a state taken by `snapshot` (of a core with the same configuration).
+
+        InputError("state", …) for anything `snapshot` cannot have made (the arrays may come
+        from the host's bytes); nothing changes then.
+        """
+        for key in ("times", "coefficients", "theta_box", "outside_reported"):
+            if key not in snap:
+                raise InputError("state", f"holds no {key} of the plant's field")
+        rows = np.asarray(snap["coefficients"])
+        times = np.asarray(snap["times"])
+        theta_box = np.asarray(snap["theta_box"])
+        reported = np.asarray(snap["outside_reported"])
+        n, m = self.cfg.n_agents, self.cfg.n_unknowns
+        if rows.dtype.kind != "f" or rows.ndim != 2 or rows.shape[0] < 1 or rows.shape[1] != m:
             raise InputError(
                 "state",
-                f"holds coefficients of shape {rows.shape}, not (·, {self.cfg.n_unknowns})",
+                f"holds coefficients of {rows.dtype} and shape {rows.shape}, not real (·, {m})",
             )
-        self._buffer.restore(np.asarray(snap["times"], dtype=float), rows)
+        if not np.isfinite(rows).all():
+            raise InputError(
+                "state", "holds a field that is not finite (a state taken after an overflow)"
+            )
+        if (
+            times.dtype.kind != "f"
+            or times.shape != (rows.shape[0],)
+            or not (np.isfinite(times).all() and (np.diff(times) >= 0.0).all())
+        ):
+            raise InputError(
+                "state",
+                f"holds {times.size} field times that are not {rows.shape[0]} finite times "
+                "in order",
+            )
+        if (
+            theta_box.dtype.kind != "f"
+            or theta_box.shape != (n,)
+            or not np.isfinite(theta_box).all()
+        ):
+            raise InputError("state", f"holds box positions that are not {n} finite numbers")
+        if (
+            reported.dtype.kind not in "iu"
+            or reported.ndim != 1
+            or not ((reported >= 0) & (reported < n)).all()
+        ):
+            raise InputError("state", f"holds agent numbers that are not in 0..{n - 1}")
+        self._buffer.restore(times.astype(float), rows.astype(float))
         self._full = None
-        self.theta_box = np.asarray(snap["theta_box"], dtype=float).copy()
-        self._outside_reported = {int(i) for i in snap["outside_reported"]}
+        self.theta_box = theta_box.astype(float).copy()
+        self._outside_reported = {int(i) for i in reported}
 
     # -- stepping -------------------------------------------------------------------------------
     def set_positions(self, theta: np.ndarray) -> list[str]:

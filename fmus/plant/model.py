@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fmus.common.errors import ConfigError
+from fmus.common.errors import ConfigError, InputError
 from fmus.common.model import Dep, Model, Var, params
 from fmus.common.paper import paper_positions
 from fmus.plant.config import PlantConfig, history_nbytes
@@ -137,3 +137,11 @@ class PlantModel(Model):
 
     def after_restore(self, meta: Mapping[str, Any]) -> None:
         self._positions_stale = bool(meta["positions_stale"])
+        if self.core is not None and meta.get("initialized"):
+            t, core_t = float(meta["time"]), self.core.t
+            if abs(t - core_t) > 1e-9 * max(1.0, abs(t)):
+                raise InputError(
+                    "state",
+                    f"is not a state of this model: its time {t!r} is not that of its field "
+                    f"({core_t!r})",
+                )

@@ -102,3 +102,69 @@ def test_a_choice_and_its_code_always_read_the_same_and_the_last_set_wins():
         ConfigError, match=r"law_code: = 9 is invalid: the code of law must be in 1..6"
     ):
         m.initialize()
+
+
+def _stepped(model_class):
+    m = model_class(SIZES)
+    m.initialize()
+    if model_class is AgentsModel:
+        m.set_real(m.layout.vrs(["y[1]", "w_minus[1]", "w_plus[1]"]), [0.04, 0.6, 0.5])
+    else:
+        m.set_real(m.layout.vrs(["u[1]"]), [1.0])
+    m.step(0.0, 0.01)
+    return m
+
+
+def _same_state(a, b) -> bool:
+    return (
+        a["meta"] == b["meta"]
+        and a["arrays"].keys() == b["arrays"].keys()
+        and all(np.array_equal(a["arrays"][k], b["arrays"][k]) for k in a["arrays"])
+    )
+
+
+def _set(state, path, value):
+    part, key = path.split(".")
+    state[part][key] = value(state[part][key]) if callable(value) else value
+
+
+@pytest.mark.parametrize(
+    ("model_class", "path", "value", "phrase"),
+    [
+        (AgentsModel, "meta.time", "soon", "its time = 'soon' is not a finite time"),
+        (AgentsModel, "meta.time", math.nan, "its time = nan is not a finite time"),
+        (AgentsModel, "meta.strings", 5, "its strings must be a list of 1 strings"),
+        (AgentsModel, "meta.initialized", "yes", "its initialized = 'yes' is not a bool"),
+        (AgentsModel, "arrays.reals", lambda a: a[:-1], "its reals must be 37 values"),
+        (AgentsModel, "arrays.ints", lambda a: a.astype(float), "its ints must be 2 values"),
+        (AgentsModel, "arrays.core_theta", np.array([0.2, math.nan]), "not 2 finite numbers"),
+        (AgentsModel, "arrays.core_wall_reported", np.array([7]), "not in 0..1"),
+        (PlantModel, "arrays.core_coefficients", lambda a: a[:, :-1], "holds coefficients of"),
+        (PlantModel, "arrays.core_coefficients", lambda a: a * math.inf, "not finite"),
+        (PlantModel, "arrays.core_times", lambda a: a[::-1].copy(), "finite times in order"),
+        (PlantModel, "meta.time", 5.0, "its time 5.0 is not that of its field"),
+        (PlantModel, "meta.positions_stale", 1, "its positions_stale = 1 is not a bool"),
+        # the state's parameters are checked when the core is rebuilt
+        (
+            PlantModel,
+            "arrays.reals",
+            lambda a: np.where(np.arange(a.size) == 2, math.nan, a),
+            "a2: = nan",
+        ),
+    ],
+)
+def test_a_state_the_model_cannot_have_made_is_refused_and_changes_nothing(
+    model_class, path, value, phrase
+):
+    m = _stepped(model_class)
+    bad = state_from_bytes(state_to_bytes(m.get_state()))
+    _set(bad, path, value)
+    m.step(0.01, 0.01)
+    before = m.get_state()
+    out = m.layout.vrs(m.layout.names_of("output"))
+    want = m.get_real(out).copy()
+    with pytest.raises((InputError, ConfigError), match=phrase):
+        m.set_state(bad)
+    assert _same_state(before, m.get_state())
+    assert np.array_equal(m.get_real(out), want)
+    m.step(0.02, 0.01)  # and it goes on

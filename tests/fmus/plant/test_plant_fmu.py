@@ -269,3 +269,24 @@ def test_corrupt_state_bytes_are_refused_when_deserialized_without_a_traceback(p
     fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
     step(fmu, 0, 0.01)
     fmu.free()
+
+
+def test_a_readable_state_the_plant_cannot_have_made_is_refused_when_set(plant_fmu):
+    from fmus.common.state import state_from_bytes, state_to_bytes
+
+    fmu = start(plant_fmu)
+    state = fmu.slave.getFMUstate()
+    blob = fmu.slave.serializeFMUstate(state)
+    content = state_from_bytes(blob[40:])
+    content["meta"]["strings"] = 5  # a JSON number where a list of strings belongs
+    body = state_to_bytes(content)
+    forged = blob[:32] + len(body).to_bytes(8, "little") + body
+    bad = fmu.slave.deSerializeFMUstate(forged)
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(bad))
+    text = " ".join(err.value.messages)
+    assert "fmi2SetFMUstate: state: is not a state of this model: its strings must be" in text
+    assert "Traceback" not in text, text
+    fmu.call("fmi2SetFMUstate", lambda: fmu.slave.setFMUstate(state))
+    step(fmu, 0, 0.01)
+    fmu.free()
