@@ -533,8 +533,11 @@ class Model(ABC):
 
     # -- life cycle ----------------------------------------------------------------------------
     def setup(self, start_time: float) -> None:
-        """fmi2SetupExperiment: the start time t0 [s]."""
-        self.start_time = float(start_time)
+        """fmi2SetupExperiment: the start time t0 [s], which must be finite."""
+        t0 = float(start_time)
+        if not math.isfinite(t0):
+            raise InputError("startTime", f"= {t0} is not finite; an experiment starts at a time")
+        self.start_time = t0
 
     def check_parameters(self) -> None:
         """Every parameter against its own spec, whether the active options use it or not. A
@@ -604,6 +607,12 @@ class Model(ABC):
                 "currentCommunicationPoint",
                 f"= {t!r} does not continue from the model's time {self.time!r}: each step "
                 "starts where the last one ended",
+            )
+        if not t + h > t:
+            raise InputError(
+                "communicationStepSize",
+                f"= {h:g} s is below the resolution of the time t = {t!r} s (t + h == t): the "
+                "step would not advance time",
             )
         if "max_internal_steps" in self._vars:
             limit = int(self.block("max_internal_steps"))

@@ -23,10 +23,10 @@ class FmuInstance(FmuSlave):
         self.set_values(values)
 
 
-def start(path, params=None, inputs=None, name="fmu") -> FmuInstance:
-    """Instantiate, set parameters and inputs, and initialise at t = 0."""
+def start(path, params=None, inputs=None, name="fmu", start_time=0.0) -> FmuInstance:
+    """Instantiate, set parameters and inputs, and initialise at start_time (default 0)."""
     fmu = FmuInstance(path, name)
-    fmu.call("fmi2SetupExperiment", lambda: fmu.slave.setupExperiment(startTime=0.0))
+    fmu.call("fmi2SetupExperiment", lambda: fmu.slave.setupExperiment(startTime=start_time))
     fmu.call("fmi2EnterInitializationMode", fmu.slave.enterInitializationMode)
     fmu.set(params or {})
     fmu.set(inputs or {})

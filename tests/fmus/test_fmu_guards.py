@@ -11,7 +11,7 @@ import zipfile
 
 import pytest
 from fmpy.validation import validate_fmu
-from fmu_helpers import start, step
+from fmu_helpers import FmuInstance, start, step
 
 from orchestrator.fmu.slave import FmuError
 
@@ -170,4 +170,27 @@ def test_a_rollback_after_an_error_steps_again_as_before(fmu_path):
         fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.02, 0.01))
     fmu.slave.freeFMUstate(failed)
     fmu.slave.freeFMUstate(state)
+    fmu.free()
+
+
+@pytest.mark.parametrize("t0", [math.nan, math.inf, -math.inf])
+def test_a_start_time_that_is_not_finite_is_refused_naming_it(fmu_path, t0):
+    fmu = FmuInstance(fmu_path, "fmu")
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2SetupExperiment", lambda: fmu.slave.setupExperiment(startTime=t0))
+    refused(err, "startTime: =", "is not finite")
+    fmu.free()
+
+
+@pytest.mark.parametrize(("t0", "accepted"), [(1e16, False), (-1e16, False), (1e9, True)])
+def test_a_step_below_the_resolution_of_the_time_is_refused(fmu_path, t0, accepted):
+    fmu = start(fmu_path, inputs=SENSED if "Agents" in fmu_path.name else None, start_time=t0)
+    do = lambda: fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(t0, 0.01))  # noqa: E731
+    if accepted:
+        do()
+        assert fmu.slave.getRealStatus(2) == t0 + 0.01  # fmi2LastSuccessfulTime
+    else:
+        with pytest.raises(FmuError) as err:
+            do()  # t0 + 0.01 == t0: it would not advance time
+        refused(err, "communicationStepSize", "below the resolution of the time")
     fmu.free()
