@@ -118,12 +118,30 @@ def _rate_bound(cfg: AgentsConfig) -> float:
     hit = _RATES.get(id(cfg))
     if hit is not None and hit[0] is cfg:
         return hit[1]
-    a = config_arrays(cfg)
-    rate = float(np.max(np.maximum(1.0, (a.k + a.d) / a.m)))
+    rate = fastest_vehicle(cfg)[0]
     if len(_RATES) >= 64:
         _RATES.clear()
     _RATES[id(cfg)] = (cfg, rate)
     return rate
+
+
+def fastest_vehicle(cfg: AgentsConfig) -> tuple[float, int]:
+    """(max(1, (k_i + d_i)/m_i), i) of the vehicle where it is largest [1/s]: the bound on
+    ‖B‖∞, B = [[0, 1], [−k/m, −d/m]], that limits the check intervals (inf when it overflows)."""
+    a = config_arrays(cfg)
+    with np.errstate(over="ignore"):
+        rates = np.maximum(1.0, (a.k + a.d) / a.m)
+    i = int(np.argmax(rates))
+    return float(rates[i]), i
+
+
+def interval_count(cfg: AgentsConfig, h: float) -> float:
+    """How many check intervals `advance` splits a step h into: ⌈h/dt_max⌉, and more where a
+    vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when there are too many to count)."""
+    by_dt, by_rate = h / cfg.dt_max, h * _rate_bound(cfg)
+    if not max(by_dt, by_rate) < 2.0**53:
+        return math.inf
+    return float(max(1, math.ceil(by_dt - 1e-9), math.ceil(by_rate - 1e-9)))
 
 
 # -- events on the exact trajectory of one vehicle --------------------------------------------------
@@ -401,7 +419,12 @@ def advance(
     if not cfg.guidance.moves:
         return theta.copy(), np.zeros_like(theta_dot), hit
     coef = _coefficients(field, n)
-    n_sub = max(1, math.ceil(h / cfg.dt_max - 1e-9), math.ceil(h * _rate_bound(cfg) - 1e-9))
+    count = interval_count(cfg, h)
+    if not math.isfinite(count):
+        raise InputError(
+            "communicationStepSize", f"= {h:g} s needs more check intervals than can be counted"
+        )
+    n_sub = int(count)
     delta = h / n_sub
     prop = _propagator(cfg, delta)
     # z = (θ, θ', F, F', F'') per vehicle, with F'' = 2·F2.

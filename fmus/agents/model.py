@@ -5,12 +5,11 @@ Size: n agents, fixed at build time.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fmus.agents.core import AgentsCore
+from fmus.agents.core import AgentsCore, fastest_vehicle, interval_count
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
-from fmus.common.model import Dep, Model, Var, params
+from fmus.common.model import Dep, Model, Var, params, step_count
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -69,8 +68,26 @@ class AgentsModel(Model):
         out = self.ensure_core().outputs(*self._inputs())
         return {"theta": out.theta, "theta_dot": out.theta_dot, "u": out.u, "f": out.f}
 
-    def internal_steps(self, h: float) -> int:
-        return max(1, math.ceil(h / float(self.block("dt_max")) - 1e-9))
+    def internal_steps(self, h: float) -> float:
+        """The check intervals of advance(): ⌈h/dt_max⌉, or more where a stiff vehicle needs
+        shorter ones (agents.core.interval_count: the same count)."""
+        if self.core is not None:
+            return interval_count(self.core.cfg, h)
+        return step_count(h / float(self.block("dt_max")))
+
+    def internal_step_rule(self, h: float) -> str:
+        dt_max = float(self.block("dt_max"))
+        text = f"of at most dt_max = {dt_max:g} s"
+        if self.core is not None and self.core.cfg.guidance.moves:
+            rate, i = fastest_vehicle(self.core.cfg)
+            if h * rate > h / dt_max:
+                k = i + 1
+                text = (
+                    f"of at most 1/{rate:g} s, set by the fastest vehicle's rate "
+                    f"(k[{k}] + d[{k}])/m[{k}] = {rate:g} 1/s (and of at most dt_max = "
+                    f"{dt_max:g} s)"
+                )
+        return text
 
     def advance(self, t: float, h: float) -> None:
         blocks = self.layout.blocks

@@ -595,9 +595,14 @@ class Model(ABC):
             "overflows the model)",
         )
 
-    def internal_steps(self, h: float) -> int:
-        """How many internal steps a communication step h takes (the limit applies to it)."""
-        return 1
+    def internal_steps(self, h: float) -> float:
+        """How many internal steps a communication step h takes (the limit applies to it);
+        inf when there are too many to count."""
+        return 1.0
+
+    def internal_step_rule(self, h: float) -> str:
+        """What bounds the internal steps of a step h, for the limit's message."""
+        return f"of at most dt_max = {float(self.block('dt_max')):g} s"
 
     def _check_step(self, t: float, h: float) -> None:
         if not (math.isfinite(h) and h > 0.0):
@@ -618,10 +623,9 @@ class Model(ABC):
             limit = int(self.block("max_internal_steps"))
             m = self.internal_steps(h)
             if m > limit:
-                dt_max = float(self.block("dt_max"))
                 raise InputError(
                     "communicationStepSize",
-                    f"= {h:g} s needs {m} internal steps of at most dt_max = {dt_max:g} s, more "
+                    f"= {h:g} s needs {m:.4g} internal steps {self.internal_step_rule(h)}, more "
                     f"than max_internal_steps = {limit}: take smaller steps or raise the limit",
                 )
 
@@ -775,3 +779,11 @@ class Model(ABC):
 
 
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}
+
+
+def step_count(ratio: float) -> float:
+    """⌈ratio⌉ (at least 1) steps of a length that fits `ratio` times: inf when the ratio is
+    too large to count (it overflowed, or is beyond 2^53)."""
+    if not ratio < 2.0**53:
+        return math.inf
+    return float(max(1, math.ceil(ratio - 1e-9)))

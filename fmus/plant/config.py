@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 
 from fmus.common.errors import (
@@ -12,10 +13,13 @@ from fmus.common.errors import (
     require_positive,
 )
 from fmus.plant.delay import ConstantDelay, DelayProfile
-from fmus.plant.history import History, PaperHistory, TableHistory
+from fmus.plant.history import History, ModeHistory, PaperHistory, TableHistory
 
 #: Sensor models: the exact box integral, or the paper's two-point rule ε·(w(θ−ε) + w(θ+ε)).
 SENSOR_MODELS = ("exact", "two_point")
+
+#: log of the largest double: a magnitude e^x with x at or above it overflows.
+_LOG_MAX = math.log(sys.float_info.max)
 
 #: Largest grid the plant accepts: beyond it one step costs seconds and the history gigabytes.
 MAX_CELLS = 1_000_000
@@ -57,7 +61,15 @@ class PlantConfig:
             )
         if int(self.n_cells) != self.n_cells:
             raise ConfigError("n_cells", f"= {self.n_cells} is not an integer")
-        min_cells = max(4, math.ceil(self.l / self.eps - 1e-9))
+        ratio = self.l / self.eps
+        if not ratio <= MAX_CELLS:  # also when l/ε overflows
+            raise ConfigError(
+                "n_cells",
+                f"= {self.n_cells} cannot resolve the box: the cell size l/n_cells must be ≤ ε, "
+                f"so n_cells ≥ l/ε = {ratio:g} (l = {self.l:g}, ε = {self.eps:g}), beyond the "
+                f"limit {MAX_CELLS}",
+            )
+        min_cells = max(4, math.ceil(ratio - 1e-9))
         if self.n_cells < min_cells:
             raise ConfigError(
                 "n_cells",
@@ -70,6 +82,8 @@ class PlantConfig:
         require_one_of("sensor", self.sensor, SENSOR_MODELS)
         if int(self.n_profile) != self.n_profile or self.n_profile < 1:
             raise ConfigError("K", f"= {self.n_profile} is invalid: at least one profile point")
+        if isinstance(self.history, ModeHistory):
+            self._check_mode_history(self.history)
         if isinstance(self.history, TableHistory):
             t_lo, t_hi = self.history.t_range
             need = -self.delay.tau_max
@@ -78,6 +92,22 @@ class PlantConfig:
                     "history_table",
                     f"covers t in [{t_lo:g}, {t_hi:g}] but must cover [−τ_max, 0] = [{need:g}, 0]",
                 )
+
+    def _check_mode_history(self, h: ModeHistory) -> None:
+        """φ = A e^{λt} sin(kπx/l) must be a number on [−τ_max, 0]: its largest magnitude there,
+        |A|·e^{max(0, −λ·τ_max)}, must be below the largest double."""
+        if h.amp == 0.0:
+            return
+        log_amp = math.log(abs(h.amp))
+        growth = max(0.0, -h.lam * self.delay.tau_max)
+        if log_amp + growth >= _LOG_MAX:
+            key = "history_amp" if log_amp > growth else "history_lambda"
+            raise ConfigError(
+                key,
+                f"history_amp = {h.amp:g} and history_lambda = {h.lam:g} make the history "
+                f"φ = A e^(λt) sin(kπx/l) overflow on [−τ_max, 0] = [{-self.delay.tau_max:g}, 0]: "
+                f"|A| e^(−λ τ_max) = e^{log_amp + growth:.4g}, beyond the largest double",
+            )
 
     @property
     def dx(self) -> float:
@@ -90,13 +120,18 @@ class PlantConfig:
         return self.n_cells - 1
 
     @property
-    def history_nbytes(self) -> int:
+    def history_nbytes(self) -> float:
         """Bytes the delay history needs at the internal step dt_max (see history_nbytes)."""
         return history_nbytes(self.n_unknowns, self.delay.tau_max, self.dt_max)
 
 
-def history_nbytes(n_unknowns: int, tau_max: float, dt: float) -> int:
+def history_nbytes(n_unknowns: int, tau_max: float, dt: float) -> float:
     """Bytes of the delay history buffer for internal step dt [s]: (⌈τ_max/dt⌉ + 3) rows of
-    n_unknowns doubles, plus their times (fmus/plant/buffer.py keeps exactly that)."""
-    rows = max(4, math.ceil(tau_max / dt) + 3) if tau_max > 0 else 4
-    return 8 * rows * (n_unknowns + 1)
+    n_unknowns doubles, plus their times (fmus/plant/buffer.py keeps exactly that); inf when
+    τ_max/dt rows are too many to count (τ_max/dt overflows, or is beyond 2^53)."""
+    if tau_max <= 0:
+        return float(8 * 4 * (n_unknowns + 1))
+    ratio = tau_max / dt
+    if not ratio < 2.0**53:
+        return math.inf
+    return float(8 * max(4, math.ceil(ratio) + 3) * (n_unknowns + 1))

@@ -124,6 +124,15 @@ def load_history_table(path: str | Path, roots: tuple[Path, ...] = ()) -> TableH
     file, the line and the column, never the file's content.
     """
     p = Path(path)
+    try:
+        return _load_table(p, roots)
+    except OSError as exc:  # a name too long, a loop of links, …: the path cannot be used
+        raise ConfigError(
+            "history_table", f"cannot use {str(p)[:200]!r}: {exc.strerror or exc}"
+        ) from None
+
+
+def _load_table(p: Path, roots: tuple[Path, ...]) -> TableHistory:
     if roots and not any(_inside(p, r) for r in roots):
         raise ConfigError(
             "history_table",

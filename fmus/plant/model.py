@@ -5,11 +5,10 @@ Sizes: n agents (boxes) and K profile points, fixed at build time.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.common.errors import ConfigError, InputError
-from fmus.common.model import Dep, Model, Var, params
+from fmus.common.model import Dep, Model, Var, params, step_count
 from fmus.common.paper import paper_positions
 from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
@@ -92,8 +91,8 @@ class PlantModel(Model):
                 f"{dt:g} s), more than max_history_mib = {limit:g}",
             )
 
-    def internal_steps(self, h: float) -> int:
-        return max(1, math.ceil(h / float(self.block("dt_max")) - 1e-9))
+    def internal_steps(self, h: float) -> float:
+        return step_count(h / float(self.block("dt_max")))
 
     def core_built(self) -> None:
         self._positions_stale = True

@@ -39,6 +39,33 @@ def test_a_step_of_unbounded_work_is_refused_naming_h_dt_max_and_the_limit(fmu_p
     fmu.free()
 
 
+@pytest.mark.parametrize(
+    ("params", "h", "phrases"),
+    [
+        # h/dt_max overflows: the count is inf, not an OverflowError
+        ({"dt_max": 5e-324}, 0.01, ("communicationStepSize", "needs inf internal steps")),
+        # a stiff vehicle shortens the check intervals: the limit counts those too (it used
+        # to count h/dt_max alone, and a d of 1e20 ran 1e18 intervals: a hang)
+        ({"d[2]": 2e7}, 0.01, ("needs 2e+05 internal steps", "(k[2] + d[2])/m[2] = 2e+07")),
+        ({"m[1]": 5e-324}, 0.01, ("needs inf internal steps", "(k[1] + d[1])/m[1] = inf")),
+    ],
+)
+def test_the_agents_count_every_interval_against_the_limit(agents_fmu, params, h, phrases):
+    fmu = start(agents_fmu, params, inputs=SENSED)
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, h))
+    refused(err, "max_internal_steps", *phrases)
+    fmu.free()
+
+
+def test_a_plant_step_too_short_for_any_history_is_refused_with_its_size(plant_fmu):
+    fmu = start(plant_fmu)
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 5e-324))  # 2 s / 5e-324 rows
+    refused(err, "max_history_mib", "would need inf MiB")
+    fmu.free()
+
+
 def test_a_limit_raised_on_purpose_allows_the_longer_step(agents_fmu):
     fmu = start(agents_fmu, {"max_internal_steps": 1000})
     fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 5.0))  # 500 intervals of 0.01 s

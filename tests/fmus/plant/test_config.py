@@ -9,10 +9,10 @@ import pytest
 
 from fmus.common.errors import ConfigError, InputError
 from fmus.plant.buffer import HistoryBuffer
-from fmus.plant.config import PlantConfig
+from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
 from fmus.plant.delay import ConstantDelay, SineDelay, TableDelay, parse_table
-from fmus.plant.history import TableHistory
+from fmus.plant.history import ModeHistory, TableHistory, load_history_table
 
 
 @pytest.mark.parametrize(
@@ -28,6 +28,12 @@ from fmus.plant.history import TableHistory
         ({"dt_max": -0.1}, "dt_max", "> 0"),
         ({"l": math.nan}, "l", "not finite"),
         ({"sensor": "three_point"}, "sensor", "'exact', 'two_point'"),
+        # l/ε overflows: the grid it needs is named, not an OverflowError
+        ({"l": 1.7976931348623157e308}, "n_cells", "n_cells ≥ l/ε = inf"),
+        ({"l": 1e300, "eps": 1e-300}, "n_cells", "beyond the limit 1000000"),
+        # φ = A e^(λt) sin(kπx/l) must be a number on [−τ_max, 0]
+        ({"history": ModeHistory(1.0, -1e308)}, "history_lambda", "overflow on [−τ_max, 0]"),
+        ({"history": ModeHistory(1e308, -1.0)}, "history_amp", "beyond the largest double"),
     ],
 )
 def test_bad_parameters_are_named(kwargs, key, phrase):
@@ -121,3 +127,14 @@ def test_buffer_keeps_only_what_the_delay_needs():
     times = core._buffer.ordered_times()
     assert core._buffer.capacity == cap
     assert times[0] <= core.t - 2.0 < times[1]
+
+
+def test_a_history_too_long_to_count_needs_infinitely_many_bytes():
+    assert history_nbytes(1199, 2.0, 5e-324) == math.inf  # 2/5e-324 overflows
+    assert history_nbytes(1199, 2.0, 1e-300) == math.inf  # 2e300 rows: beyond counting
+    assert history_nbytes(1199, 2.0, 0.01) == 8 * 203 * 1200
+
+
+def test_a_history_table_name_the_system_refuses_is_named(tmp_path):
+    with pytest.raises(ConfigError, match=r"history_table: cannot use .*File name too long"):
+        load_history_table(tmp_path / ("a" * 5000), (tmp_path,))
