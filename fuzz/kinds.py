@@ -613,10 +613,15 @@ def _dead(T: Trial, call: Call, what: str) -> None:
 
 
 def _after_free(T: Trial, inst: Instance) -> None:
-    """fmi2FreeInstance, then calls on the freed pointer and a second fmi2FreeInstance."""
+    """fmi2FreeInstance, then calls on the freed pointer and a second fmi2FreeInstance; at
+    times with a new instance made in between (malloc may give it the freed memory)."""
     c = inst.component
     inst.slave.fmi2FreeInstance(c)
     inst.freed = True
+    fresh = None
+    if T.rng.random() < 0.5:
+        fresh = T.new(name="successor")
+        T.ok(fresh.instantiate())
     vrs = (c_uint * 1)(inst.fmu.output_vrs[0])
     state = c_void_p()
     calls = [
@@ -635,6 +640,9 @@ def _after_free(T: Trial, inst: Instance) -> None:
     for _ in range(T.rng.randint(1, 2)):
         inst.slave.fmi2FreeInstance(c)  # a second free: nothing to free, nothing to crash
     inst.slave.fmi2FreeInstance(None)
+    if fresh is not None:  # untouched by the calls on the freed pointer, and not freed by them
+        T.init(fresh)
+        T.step(fresh, T.plan(1)[0])
 
 
 # -- state ---------------------------------------------------------------------------------------

@@ -17,9 +17,10 @@
  *    fmi2FreeInstance. After fmi2Fatal only fmi2FreeInstance is accepted.
  *  - A mutex-protected registry of live instances: a component that is not one (NULL, freed,
  *    foreign) gets fmi2Error without its memory being touched, and fmi2FreeInstance ignores it.
- *    A per-instance registry of live FMU states does the same for FMU-state pointers. (A stale
- *    pointer whose address malloc has since handed to a new instance or state cannot be told
- *    apart from it; every other stale pointer is.)
+ *    A per-instance registry of live FMU states does the same for FMU-state pointers. The
+ *    fmi2Component and fmi2FMUstate values handed out are handles, not the records' addresses,
+ *    and no handle is handed out twice while the library is loaded: a stale one is never taken
+ *    for the instance or state that malloc has since given the freed memory to.
  *  - The resource location: file:///p, file:/p, file://localhost/p (scheme and host
  *    case-insensitive, every %XX decoded) and plain absolute paths; the folder must exist.
  *  - Logging: messages reach the host literally, as "%s"; status >= fmi2Warning always, fmi2OK
@@ -139,6 +140,7 @@ static int gw_state_index(int state)
 
 typedef struct GwFmuState {
     struct GwFmuState *next;
+    void *handle;              /* what the host holds: the fmi2FMUstate value (gw_new_handle) */
     void *py;                  /* the Python state object (a reference the record owns) */
     int machine;               /* the instance's GwState when the state was taken */
     double lastSuccessfulTime; /* fmi2GetRealStatus(fmi2LastSuccessfulTime) then */
@@ -149,6 +151,7 @@ typedef struct GwFmuState {
 
 typedef struct {
     uint32_t magic;
+    void *handle;               /* what the host holds: the fmi2Component value (gw_new_handle) */
     fmi2CallbackFunctions host; /* copy of the host's callbacks */
     char *instanceName;         /* the host's instance name, as given */
     int debugLogging;           /* loggingOn / fmi2SetDebugLogging */
@@ -168,6 +171,22 @@ static pthread_mutex_t s_registry_mutex = PTHREAD_MUTEX_INITIALIZER;
 static GatewayInstance **s_live;
 static size_t s_nLive;
 static size_t s_capLive;
+static uintptr_t s_lastHandle = 0x10000; /* under s_registry_mutex */
+
+/*
+ * A new handle for an instance or an FMU state: never one handed out before while this library
+ * is loaded (a counter, not an address), so a freed handle stays unknown for good. Only
+ * compared, never dereferenced.
+ */
+static void *gw_new_handle(void)
+{
+    void *handle;
+    pthread_mutex_lock(&s_registry_mutex);
+    s_lastHandle += 16;
+    handle = (void *)s_lastHandle;
+    pthread_mutex_unlock(&s_registry_mutex);
+    return handle;
+}
 
 static int gw_registry_add(GatewayInstance *gw)
 {
@@ -190,13 +209,16 @@ static int gw_registry_add(GatewayInstance *gw)
     return ok;
 }
 
-/* The live instance c is, or NULL; compares pointers only, so any value is safe. */
+/* The live instance whose handle c is, or NULL; compares values only, so any c is safe. */
 static GatewayInstance *gw_registry_find(fmi2Component c, int remove)
 {
     GatewayInstance *found = NULL;
+    if (c == NULL) {
+        return NULL;
+    }
     pthread_mutex_lock(&s_registry_mutex);
     for (size_t i = 0; i < s_nLive; ++i) {
-        if ((void *)s_live[i] == c) {
+        if (s_live[i]->handle == c) {
             found = s_live[i];
             if (remove) {
                 s_live[i] = s_live[--s_nLive];
@@ -1141,11 +1163,14 @@ static void gw_release_bridge(void)
 #define GW_BLOB_VERSION 1u
 #define GW_BLOB_HEADER 40
 
-/* The live FMU state `state` of this instance, or NULL; compares pointers only. */
+/* The live FMU state of this instance whose handle `state` is, or NULL; compares values only. */
 static GwFmuState *gw_find_state(GatewayInstance *gw, const void *state)
 {
+    if (state == NULL) {
+        return NULL;
+    }
     for (GwFmuState *s = gw->states; s != NULL; s = s->next) {
-        if ((const void *)s == state) {
+        if ((const void *)s->handle == state) {
             return s;
         }
     }
@@ -1330,13 +1355,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     gw->state = StInstantiated;
     gw->magic = GW_INSTANCE_MAGIC;
+    gw->handle = gw_new_handle();
     if (!gw_registry_add(gw)) {
         gw_log(gw, fmi2Error, "fmi2Instantiate: out of memory");
         gw_instance_free(gw);
         gw_release_bridge();
         return NULL;
     }
-    return gw;
+    return gw->handle;
 }
 
 void fmi2FreeInstance(fmi2Component c)
@@ -1553,6 +1579,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
             gw->api->freeState(py);
             return gw_fail(gw, call, "out of memory");
         }
+        state->handle = gw_new_handle();
         state->next = gw->states;
         gw->states = state;
     } else {
@@ -1565,7 +1592,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     state->machine = gw->state;
     state->lastSuccessfulTime = gw->lastSuccessfulTime;
     state->wantsToTerminate = gw->wantsToTerminate;
-    *FMUstate = state;
+    *FMUstate = state->handle;
     return gw_end(gw, status);
 }
 
@@ -1735,6 +1762,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
             gw->api->freeState(py);
             return gw_fail(gw, call, "out of memory");
         }
+        state->handle = gw_new_handle();
         state->next = gw->states;
         gw->states = state;
     } else {
@@ -1747,7 +1775,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     state->machine = 1 << machineIndex;
     state->lastSuccessfulTime = lastTime;
     state->wantsToTerminate = wants != 0;
-    *FMUstate = state;
+    *FMUstate = state->handle;
     return gw_end(gw, status);
 }
 

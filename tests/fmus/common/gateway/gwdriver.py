@@ -349,6 +349,44 @@ def scenario_misuse(spec: dict) -> dict:
             report["corrupt_set"] = host.call("SetFMUstate", c, state)
             host.call("FreeFMUstate", c, byref(state))
         report["good"] = host.call("DeSerializeFMUstate", c, good, len(good), byref(c_void_p()))
+    elif case == "reused_state":
+        # States freed and new ones taken, more than glibc's per-size cache holds, so that
+        # malloc gives new states freed memory: the freed handles must stay unknown.
+        stale = [_state_of(host, c).value for _ in range(16)]
+        for handle in stale:
+            host.call("FreeFMUstate", c, byref(c_void_p(handle)))
+        fresh = [_state_of(host, c) for _ in range(8)]
+        report["distinct"] = not {f.value for f in fresh} & set(stale)
+        report["set_stale"] = [host.call("SetFMUstate", c, c_void_p(h)) for h in stale]
+        report["free_stale"] = [host.call("FreeFMUstate", c, byref(c_void_p(h))) for h in stale]
+        host.call("Reset", c)  # the refusals left the instance in Error
+        report["set_fresh"] = [host.call("SetFMUstate", c, f) for f in fresh]
+        for f in fresh:
+            host.call("FreeFMUstate", c, byref(f))
+    elif case == "reused_instance":
+        # Instances freed and new ones made: more than glibc's per-size cache holds, so that
+        # malloc gives new instances freed memory. Freed handles must never reach them.
+        stale = [c] + [host.instantiate(b"more") for _ in range(15)]
+        for handle in stale:
+            host.free(handle)
+        successors = [host.instantiate(b"successor") for _ in range(8)]
+        report["distinct"] = not set(successors) & set(stale)  # ctypes gives ints
+        report["setup_stale"] = [
+            host.call("SetupExperiment", h, 0, 0.0, 0.0, 0, 0.0) for h in stale
+        ]
+        for handle in stale:
+            host.free(handle)  # a second free of each freed handle: the successors live on
+        report["successor"] = [
+            [
+                host.call("SetupExperiment", h, 0, 0.0, 0.0, 0, 0.0)[0],
+                host.call("EnterInitializationMode", h)[0],
+                host.call("ExitInitializationMode", h)[0],
+            ]
+            for h in successors
+        ]
+        for handle in successors:
+            host.free(handle)
+        return report
     elif case == "after_free":
         host.free(c)
         host.free(c)  # a second free of the same pointer

@@ -51,6 +51,32 @@ def test_calls_after_free_instance_and_a_second_free_do_not_crash(probe_fmus, tm
         assert report[call] == [3, []], (call, report[call])
 
 
+@pytest.mark.parametrize("model", ["GwFull", "plant"])
+def test_a_freed_state_is_refused_after_a_new_one_took_its_memory(
+    probe_fmus, paper_fmus, tmp_path, model
+):
+    fmu = paper_fmus["plant"] if model == "plant" else probe_fmus["GwFull"]
+    report = _misuse(fmu, "reused_state", tmp_path)
+    assert report["distinct"]  # handles are never handed out twice
+    for result in report["set_stale"]:
+        _error(result, "fmi2SetFMUstate", "is not a live FMU state")
+    for result in report["free_stale"]:
+        _error(result, "fmi2FreeFMUstate", "is not a live FMU state")
+    assert all(r == [0, []] for r in report["set_fresh"])
+
+
+@pytest.mark.parametrize("model", ["GwFull", "plant"])
+def test_a_freed_instance_is_refused_after_a_new_one_took_its_memory(
+    probe_fmus, paper_fmus, tmp_path, model
+):
+    fmu = paper_fmus["plant"] if model == "plant" else probe_fmus["GwFull"]
+    report = _misuse(fmu, "reused_instance", tmp_path)
+    assert report["distinct"]
+    assert all(r == [3, []] for r in report["setup_stale"])  # freed: nobody to log it
+    # neither set up nor freed through the old handle
+    assert all(r == [0, 0, 0] for r in report["successor"])
+
+
 @pytest.mark.parametrize(
     ("model", "fail", "phrase"),
     [
