@@ -137,9 +137,9 @@ def fastest_vehicle(cfg: AgentsConfig) -> tuple[float, int]:
 
 def interval_count(cfg: AgentsConfig, h: float) -> float:
     """How many check intervals `advance` splits a step h into: ⌈h/dt_max⌉, and more where a
-    vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when there are too many to count)."""
+    vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when the count overflows)."""
     by_dt, by_rate = h / cfg.dt_max, h * _rate_bound(cfg)
-    if not max(by_dt, by_rate) < 2.0**53:
+    if not math.isfinite(max(by_dt, by_rate)):
         return math.inf
     return float(max(1, math.ceil(by_dt - 1e-9), math.ceil(by_rate - 1e-9)))
 

@@ -128,10 +128,10 @@ class PlantConfig:
 def history_nbytes(n_unknowns: int, tau_max: float, dt: float) -> float:
     """Bytes of the delay history buffer for internal step dt [s]: (⌈τ_max/dt⌉ + 3) rows of
     n_unknowns doubles, plus their times (fmus/plant/buffer.py keeps exactly that); inf when
-    τ_max/dt rows are too many to count (τ_max/dt overflows, or is beyond 2^53)."""
+    τ_max/dt overflows."""
     if tau_max <= 0:
         return float(8 * 4 * (n_unknowns + 1))
     ratio = tau_max / dt
-    if not ratio < 2.0**53:
+    if not math.isfinite(ratio):
         return math.inf
-    return float(8 * max(4, math.ceil(ratio) + 3) * (n_unknowns + 1))
+    return 8.0 * max(4.0, float(math.ceil(ratio)) + 3.0) * (n_unknowns + 1)  # may be inf

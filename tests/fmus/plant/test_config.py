@@ -131,7 +131,7 @@ def test_buffer_keeps_only_what_the_delay_needs():
 
 def test_a_history_too_long_to_count_needs_infinitely_many_bytes():
     assert history_nbytes(1199, 2.0, 5e-324) == math.inf  # 2/5e-324 overflows
-    assert history_nbytes(1199, 2.0, 1e-300) == math.inf  # 2e300 rows: beyond counting
+    assert history_nbytes(1199, 2.0, 1e-300) == pytest.approx(8 * 2e300 * 1200)  # counted
     assert history_nbytes(1199, 2.0, 0.01) == 8 * 203 * 1200
 
 
