@@ -305,7 +305,18 @@ class Model(ABC):
         self._output_names = [e.name for e in outs]
         self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
         self._input_names = [e.name for e in ins]
+        pars = [
+            e
+            for e in self.layout.elements
+            if e.var.causality == "parameter" and e.var.type == "Real"
+        ]
+        self._parameter_slots = np.array([e.slot for e in pars], dtype=np.int64)
+        self._parameter_names = [e.name for e in pars]
         self._set_defaults()
+        #: the usual size of each Real input and parameter (its default, at least 1): what an
+        #: overflow is blamed on is the value farthest above it
+        with np.errstate(invalid="ignore"):
+            self._usual = np.maximum(1.0, np.abs(self.reals))
         self._case_defaults()
 
     # -- values ---------------------------------------------------------------------------------
@@ -549,9 +560,12 @@ class Model(ABC):
                 e.var.spec.check(self._element_value(e), e.name)
 
     def ensure_core(self) -> Any:
-        """The core, built from the parameters when there is none (e.g. in initialisation)."""
+        """The core, built from the parameters when there is none (e.g. in initialisation).
+        An overflow while it is built (a history too large for its transforms) is not printed
+        by numpy: the outputs it makes non-finite are reported by `refresh`."""
         if self.core is None:
-            self.core = self.make_core()
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.core = self.make_core()
             self.core_built()
         return self.core
 
@@ -580,20 +594,44 @@ class Model(ABC):
         self._fresh = True
 
     def _overflow(self) -> InputError:
-        """The error for outputs that became non-finite: it names the first such output and the
-        input (or input derivative) of the largest magnitude, which drove it there."""
+        """The error for outputs that became non-finite. It names the first such output and
+        what drove it there: of the inputs, their derivatives, the Real parameters and what a
+        model adds (`overflow_suspects`), the value farthest above its usual size (its default,
+        at least 1), a non-finite one first."""
         outs = self.reals[self._output_slots]
         bad = self._output_names[int(np.flatnonzero(~np.isfinite(outs))[0])]
-        values = np.concatenate([self.reals[self._input_slots], self.rates[self._input_slots]])
-        if not values.size:
+        ins, pars = self._input_slots, self._parameter_slots
+        suspects = list(self.overflow_suspects())
+        names = [
+            *self._input_names,
+            *(f"d{n}/dt" for n in self._input_names),
+            *self._parameter_names,
+            *(n for n, _, _ in suspects),
+        ]
+        if not names:
             return InputError(bad, "became non-finite")
-        names = [*self._input_names, *(f"d{n}/dt" for n in self._input_names)]
-        k = int(np.argmax(np.abs(values)))
+        values = np.concatenate(
+            [self.reals[ins], self.rates[ins], self.reals[pars], [v for _, v, _ in suspects]]
+        )
+        usual = np.concatenate(
+            [self._usual[ins], np.ones(ins.size), self._usual[pars], [u for _, _, u in suspects]]
+        )
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            score = np.abs(values) / usual  # an infinite limit (R = inf) at its usual: nan
+        score = np.where(np.isnan(values), np.inf, np.nan_to_num(score, nan=0.0, posinf=np.inf))
+        k = int(np.argmax(score))
+        kind = "input" if k < 2 * ins.size else "parameter"
         return InputError(
             names[k],
-            f"= {values[k]:g} made {bad} non-finite at t = {self.time:g} s (a finite input that "
-            "overflows the model)",
+            f"= {values[k]:g} made {bad} non-finite at t = {self.time:g} s (of the inputs and "
+            f"parameters, the {kind} farthest above its usual size {usual[k]:g}: a finite "
+            "value that overflows the model)",
         )
+
+    def overflow_suspects(self) -> Iterable[tuple[str, float, float]]:
+        """(name, value, usual size) of what else, beyond the inputs and Real parameters, can
+        make an output overflow (e.g. a table's values)."""
+        return ()
 
     def internal_steps(self, h: float) -> float:
         """How many internal steps a communication step h takes (the limit applies to it);
@@ -744,7 +782,8 @@ class Model(ABC):
         self.core = None
         self._fresh = False
         if meta["has_core"]:
-            self.core = self.make_core()
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.core = self.make_core()
             prefix = "core_"
             self.core.restore(
                 {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}

@@ -7,15 +7,18 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import numpy as np
+
 from fmus.common.errors import ConfigError, InputError
 from fmus.common.model import Dep, Model, Var, params, step_count
 from fmus.common.paper import paper_positions
 from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
+from fmus.plant.history import TableHistory
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Iterable, Mapping
 
 _AGENT = ("n",)
 
@@ -130,6 +133,12 @@ class PlantModel(Model):
         )
         # After the step the boxes are at θ + θ'·h until the master sets new positions.
         self._positions_stale = False
+
+    def overflow_suspects(self) -> Iterable[tuple[str, float, float]]:
+        # A table history's values are not a Real parameter, but they can overflow the field.
+        history = self.core.cfg.history if self.core is not None else None
+        if isinstance(history, TableHistory):
+            yield "history_table", float(np.max(np.abs(np.asarray(history.values)))), 1.0
 
     def extra_state(self) -> dict[str, Any]:
         return {"positions_stale": self._positions_stale}

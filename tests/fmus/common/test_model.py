@@ -168,3 +168,41 @@ def test_a_state_the_model_cannot_have_made_is_refused_and_changes_nothing(
     assert _same_state(before, m.get_state())
     assert np.array_equal(m.get_real(out), want)
     m.step(0.02, 0.01)  # and it goes on
+
+
+@pytest.mark.parametrize(
+    ("model_class", "params", "inputs", "culprit"),
+    [
+        # a parameter drives the overflow: it is named, not the input of the largest size
+        (PlantModel, {"a3": 1e300}, {}, "a3: = 1e+300 made"),
+        (PlantModel, {"a3": -1e300}, {"u[1]": 2.0}, "a3: = -1e+300 made"),
+        (AgentsModel, {"Gamma[1,1]": 1e308}, {"y[1]": 100.0}, "Gamma[1,1]: = 1e+308 made"),
+        # an input far above its usual size is still the one named
+        (PlantModel, {}, {"u[1]": 1e308}, "u[1]: = 1e+308 made"),
+        (AgentsModel, {"Gamma[1,1]": 40.0}, {"y[1]": 1e308}, "y[1]: = 1e+308 made"),
+    ],
+)
+def test_an_overflow_names_the_value_farthest_above_its_usual_size(
+    model_class, params, inputs, culprit
+):
+    m = model_class(SIZES)
+    m.set_parameters(params)
+    if inputs:
+        m.set_real(m.layout.vrs(list(inputs)), list(inputs.values()))
+
+    def run() -> None:
+        m.initialize()
+        for k in range(5):
+            m.step(0.01 * k, 0.01)
+
+    with pytest.raises(InputError) as err:
+        run()
+    assert culprit in str(err.value) and "non-finite" in str(err.value)
+
+
+def test_an_overflow_from_a_history_table_names_the_table(tmp_path):
+    (tmp_path / "huge.csv").write_text("t, 0.25, 0.75\n-3, 1e308, -1e308\n0, 1e308, 1e308\n")
+    m = PlantModel(SIZES, tmp_path)
+    m.set_parameters({"history": "table", "history_table": "huge.csv"})
+    with pytest.raises(InputError, match=r"history_table: = 1e\+308 made \S+ non-finite"):
+        m.initialize()
