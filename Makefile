@@ -47,7 +47,7 @@ format: venv
 
 # Debian packages the tests need: libtbb12 for ecos (ecospy's binaries link libtbb.so.12),
 # unzip for the C host (tests/chost/fmi_host.c), valgrind for the runtime's memory-safety
-# tests (tests/orchestrator/test_valgrind.py).
+# tests (tests/orchestrator/fmu/test_valgrind.py).
 # Quiet when installed; skipped where there is no apt-get.
 sysdeps:
 	@if command -v apt-get >/dev/null 2>&1 && ! (dpkg -s libtbb12 && dpkg -s unzip && dpkg -s valgrind) >/dev/null 2>&1; then \
