@@ -18,9 +18,11 @@
  *  - A mutex-protected registry of live instances: a component that is not one (NULL, freed,
  *    foreign) gets fmi2Error without its memory being touched, and fmi2FreeInstance ignores it.
  *    A per-instance registry of live FMU states does the same for FMU-state pointers. The
- *    fmi2Component and fmi2FMUstate values handed out are handles, not the records' addresses,
- *    and no handle is handed out twice while the library is loaded: a stale one is never taken
- *    for the instance or state that malloc has since given the freed memory to.
+ *    fmi2Component and fmi2FMUstate values handed out are handles, not the records' addresses:
+ *    addresses inside inaccessible address space this library reserves and never releases. So
+ *    no handle is handed out twice in the process's life, by this library or by any other copy
+ *    of the gateway (another FMU, another extraction, this one loaded again): a stale or
+ *    foreign one is never taken for an instance or state of this library.
  *  - The resource location: file:///p, file:/p, file://localhost/p (scheme and host
  *    case-insensitive, every %XX decoded) and plain absolute paths; the folder must exist.
  *  - Logging: messages reach the host literally, as "%s"; status >= fmi2Warning always, fmi2OK
@@ -44,6 +46,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -171,19 +174,35 @@ static pthread_mutex_t s_registry_mutex = PTHREAD_MUTEX_INITIALIZER;
 static GatewayInstance **s_live;
 static size_t s_nLive;
 static size_t s_capLive;
-static uintptr_t s_lastHandle = 0x10000; /* under s_registry_mutex */
+/* Address space handles are taken from: 4096 handles per block, 16 bytes apart. */
+#define GW_HANDLE_BLOCK ((size_t)1 << 16)
+#define GW_HANDLE_STRIDE 16u
+static uintptr_t s_handleNext, s_handleEnd; /* the current block, under s_registry_mutex */
 
 /*
- * A new handle for an instance or an FMU state: never one handed out before while this library
- * is loaded (a counter, not an address), so a freed handle stays unknown for good. Only
- * compared, never dereferenced.
+ * A new handle for an instance or an FMU state, or NULL when no address space is left: the
+ * next address of a PROT_NONE block this library mapped and never unmaps. A counter that starts
+ * again at each load would give two gateways in one process (the plant's and the agents', or
+ * one FMU extracted twice, or unloaded and loaded again) the same handles, so that one took
+ * the other's states and instances for its own. An address of a live mapping is unique in the
+ * process, and this one is never malloc's either. Only compared, never dereferenced.
  */
 static void *gw_new_handle(void)
 {
-    void *handle;
+    void *handle = NULL;
     pthread_mutex_lock(&s_registry_mutex);
-    s_lastHandle += 16;
-    handle = (void *)s_lastHandle;
+    if (s_handleNext == s_handleEnd) {
+        void *block = mmap(NULL, GW_HANDLE_BLOCK, PROT_NONE,
+                           MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+        if (block != MAP_FAILED) {
+            s_handleNext = (uintptr_t)block;
+            s_handleEnd = s_handleNext + GW_HANDLE_BLOCK;
+        }
+    }
+    if (s_handleNext != s_handleEnd) {
+        handle = (void *)s_handleNext;
+        s_handleNext += GW_HANDLE_STRIDE;
+    }
     pthread_mutex_unlock(&s_registry_mutex);
     return handle;
 }
@@ -1356,7 +1375,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     gw->state = StInstantiated;
     gw->magic = GW_INSTANCE_MAGIC;
     gw->handle = gw_new_handle();
-    if (!gw_registry_add(gw)) {
+    if (gw->handle == NULL || !gw_registry_add(gw)) {
         gw_log(gw, fmi2Error, "fmi2Instantiate: out of memory");
         gw_instance_free(gw);
         gw_release_bridge();
@@ -1580,6 +1599,11 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
             return gw_fail(gw, call, "out of memory");
         }
         state->handle = gw_new_handle();
+        if (state->handle == NULL) {
+            gw->api->freeState(py);
+            free(state);
+            return gw_fail(gw, call, "out of memory (no address space for a handle)");
+        }
         state->next = gw->states;
         gw->states = state;
     } else {
@@ -1763,6 +1787,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
             return gw_fail(gw, call, "out of memory");
         }
         state->handle = gw_new_handle();
+        if (state->handle == NULL) {
+            gw->api->freeState(py);
+            free(state);
+            return gw_fail(gw, call, "out of memory (no address space for a handle)");
+        }
         state->next = gw->states;
         gw->states = state;
     } else {

@@ -387,6 +387,42 @@ def scenario_misuse(spec: dict) -> dict:
         for handle in successors:
             host.free(handle)
         return report
+    elif case == "other_gateway":
+        # A second copy of a gateway in the process: another FMU, or the same one extracted
+        # again (each extraction is its own library). Its instances and states are foreign.
+        peer = Host(spec["peer"])
+        peer.logs = host.logs  # fmpy's logger proxy keeps one Python logger: the last one
+        p = peer.instantiate(b"peer")
+        peer.call("SetupExperiment", p, 0, 0.0, 0.0, 0, 0.0)
+        peer.call("EnterInitializationMode", p)
+        peer.call("ExitInitializationMode", p)
+        own = [_state_of(host, c) for _ in range(3)]
+        theirs = [_state_of(peer, p) for _ in range(3)]
+        handles = [c, p, *(s.value for s in own + theirs)]
+        report["distinct"] = len(set(handles)) == len(handles)
+        report["set_theirs"] = [host.call("SetFMUstate", c, s) for s in theirs]
+        host.call("Reset", c)  # each refusal left the instance in Error
+        report["free_theirs"] = [
+            host.call("FreeFMUstate", c, byref(c_void_p(s.value))) for s in theirs
+        ]
+        host.call("Reset", c)
+        report["set_own"] = [host.call("SetFMUstate", c, s) for s in own]
+        report["peer_set_own"] = [peer.call("SetFMUstate", p, s) for s in theirs]
+        # the peer's instance through this library's functions: unknown here
+        report["setup_peer"] = host.call("SetupExperiment", p, 0, 0.0, 0.0, 0, 0.0)
+        host.free(p)  # and not freed by this library
+        report["peer_alive"] = peer.call("DoStep", p, 0.0, 0.01, 1)
+        peer.free(p)
+        peer.unload()
+        # Unloaded and loaded again: the new copy hands out none of the old copy's handles.
+        again = Host(spec["peer"])
+        again.logs = host.logs
+        q = again.instantiate(b"again")
+        fresh = _state_of(again, q)
+        report["reloaded_distinct"] = bool(q) and q not in handles and fresh.value not in handles
+        report["reloaded_stale"] = again.call("SetupExperiment", p, 0, 0.0, 0.0, 0, 0.0)
+        again.free(q)
+        again.unload()
     elif case == "after_free":
         host.free(c)
         host.free(c)  # a second free of the same pointer

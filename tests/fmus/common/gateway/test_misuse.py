@@ -77,6 +77,25 @@ def test_a_freed_instance_is_refused_after_a_new_one_took_its_memory(
     assert all(r == [0, 0, 0] for r in report["successor"])
 
 
+@pytest.mark.parametrize("peer", ["agents", "plant"])
+def test_another_gateways_instances_and_states_are_foreign(paper_fmus, tmp_path, peer):
+    # Found by make fuzz: each gateway counted its handles from the same start, so the plant's
+    # first instance and state had the agents' values, and the plant took the agents' state
+    # for its own (and would have freed it). The peer "plant" is a second extraction.
+    fmu = paper_fmus["plant"]
+    report = _misuse(fmu, "other_gateway", tmp_path, peer=str(paper_fmus[peer]))
+    assert report["distinct"]
+    for result in report["set_theirs"]:
+        _error(result, "fmi2SetFMUstate", "is not a live FMU state")
+    for result in report["free_theirs"]:
+        _error(result, "fmi2FreeFMUstate", "is not a live FMU state")
+    assert all(r == [0, []] for r in report["set_own"] + report["peer_set_own"])
+    assert report["setup_peer"] == [3, []]  # not an instance of this library: nobody to log it
+    assert report["peer_alive"] == [0, []]  # neither set up nor freed through this library
+    assert report["reloaded_distinct"]
+    assert report["reloaded_stale"] == [3, []]
+
+
 @pytest.mark.parametrize(
     ("model", "fail", "phrase"),
     [
