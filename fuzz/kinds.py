@@ -14,7 +14,8 @@ dealt (trial k of an FMU is of kind KINDS[k % len(KINDS)]).
   UTF-8 ones, which must come back byte for byte;
 - misuse: the misuse fmpy's wrapper cannot express, through its ctypes functions: a double
   fmi2FreeFMUstate, a second fmi2FreeInstance, calls after fmi2FreeInstance, fmi2SetFMUstate
-  with a freed, foreign or made-up state, NULL arrays, corrupt serialized states, …;
+  with a freed, foreign or made-up state, the other FMU's instance, NULL arrays, corrupt
+  serialized states, …;
 - vr: value references that do not exist or have another type, outputs set, duplicates.
 
 After every error a trial checks that the instance is usable again for the calls FMI allows
@@ -606,10 +607,13 @@ def kind_sequence(T: Trial) -> None:
 
 
 def _dead(T: Trial, call: Call, what: str) -> None:
-    """A call on a freed instance: fmi2Error, and nothing else can happen."""
+    """A call on a handle that is not a live instance of the library (freed, or another
+    library's): fmi2Error, and nothing else can happen."""
     T.verdict.calls += 1
     if call.status != ERROR:
-        T.verdict.violation(f"{call.name} on a freed instance{what} gave {call.describe()}")
+        T.verdict.violation(
+            f"{call.name} on an instance not live here{what} gave {call.describe()}"
+        )
 
 
 def _after_free(T: Trial, inst: Instance) -> None:
@@ -861,6 +865,32 @@ def _m_foreign_state(T: Trial, inst: Instance) -> None:
     T.refused(inst.raw("FreeFMUstate", inst.component, byref(c_void_p(state.value))), ["FMUstate"])
     T.recover(inst)
     T.ok(other.free_state(state), " (the owner frees its state)")
+
+
+def _m_foreign_instance(T: Trial, inst: Instance) -> None:
+    """The other FMU's instance passed to this FMU's functions (another library's handle):
+    each call is fmi2Error, and the other instance is neither changed nor freed by them."""
+    other = T.started(fmu=T.peers[_other(T)])
+    T.run(other, T.plan(1, other.fmu))
+    before = T.snapshot(other)
+    c = c_void_p(other.component)
+    vrs = (c_uint * 1)(inst.fmu.output_vrs[0])
+    calls = [
+        lambda: inst.raw("DoStep", c, other.time, 0.01, 1),
+        lambda: inst.raw("GetReal", c, vrs, 1, (c_double * 1)()),
+        lambda: inst.raw("SetReal", c, vrs, 1, (c_double * 1)(1e300)),
+        lambda: inst.raw("Reset", c),
+        lambda: inst.raw("Terminate", c),
+        lambda: inst.raw("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
+        lambda: inst.raw("GetFMUstate", c, byref(c_void_p())),
+    ]
+    for make in T.rng.sample(calls, T.rng.randint(1, len(calls))):
+        _dead(T, make(), " (the other FMU's instance)")
+    inst.slave.fmi2FreeInstance(c)  # not this library's: nothing to free
+    if T.snapshot(other) != before:
+        T.verdict.violation("calls with its handle on the other FMU's library changed an instance")
+    T.step(other, T.plan(1, other.fmu)[0])
+    other.free()
 
 
 def _other(T: Trial) -> str:
@@ -1168,7 +1198,7 @@ _MISUSE: tuple[Callable[[Trial, Instance], None], ...] = (
     _m_double_free_state, _m_freed_state, _m_foreign_state, _m_garbage_state, _m_null_pointers,
     _m_set_string_null, _m_overwrite_state, _m_small_buffer, _m_bad_blob, _m_bad_blob,
     _m_semantic_blob, _m_semantic_blob, _m_peer_blob, _m_state_across_reset, _m_no_logger,
-    _m_bad_instantiate, _m_after_free,
+    _m_bad_instantiate, _m_after_free, _m_foreign_instance,
 )  # fmt: skip
 
 
