@@ -57,7 +57,8 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=1000)
     parser.add_argument("--fmus", type=Path, default=ROOT / "build" / "fmus")
     args = parser.parse_args()
-    fmus = {m: build_fmu(m, BuildOptions(), args.fmus) for m in MODELS}
+    out = args.fmus.resolve()  # the driver runs in a temporary folder
+    fmus = {m: build_fmu(m, BuildOptions(), out) for m in MODELS}
     print(f"{'FMU':8} {'extraction':12} {'cycles':>6} {'RSS before':>11} {'after':>9} "
           f"{'KiB/cycle':>9} {'s':>6}  left behind")  # fmt: skip
     for model, fmu in fmus.items():

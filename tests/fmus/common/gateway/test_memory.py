@@ -1,6 +1,7 @@
 """Memory over many instantiations: RSS per cycle, and the issue's exit-time reproducer.
 
-`benchmarks/runtime_memory.py` runs the issue's full 1000 cycles per FMU; the test runs fewer.
+The test runs the issue's 1000 cycles per FMU on one extraction, after a warm-up;
+`benchmarks/runtime_memory.py` also runs them with a fresh extraction each.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ RSS_PER_CYCLE_KIB = 2.0
 
 @pytest.mark.parametrize("model", ["plant", "agents"])
 def test_instantiate_step_free_cycles_do_not_grow_rss(paper_fmus, tmp_path, model):
-    spec = {"fmus": [str(paper_fmus[model])], "n": 200, "warmup": 30, "steps": 2, "fresh": False}
+    spec = {"fmus": [str(paper_fmus[model])], "n": 1000, "warmup": 50, "steps": 2, "fresh": False}
     report = run_driver("cycles", {**spec, "classes": []}, tmp_path)
     before, after = report["rss_kib"]
     per_cycle = (after - before) / report["cycles"]
