@@ -36,7 +36,7 @@ GROUPS: dict[str, list[list[str]]] = {
         ["l", "eps", "n_cells"],  # 2ε < l, n_cells ≥ l/ε
         ["tau", "tau_amp", "tau_omega", "max_history_mib"],  # |A| ≤ τ0, |Aω| < 1, memory
         ["tau_table", "max_history_mib", "history_table"],  # slopes, memory, coverage
-        ["dt_max", "n_cells", "max_history_mib", "max_internal_steps"],  # memory, work
+        ["dt_max", "n_cells", "max_history_mib", "max_internal_steps", "max_cell_steps"],
         ["history", "history_code", "history_table"],
         ["delay_profile", "delay_profile_code"],
         ["sensor", "sensor_code"],

@@ -81,10 +81,14 @@ class PlantModel(Model):
     def make_core(self) -> PlantCore:
         config = plant_config(self.parameters(), self.sizes["n"], self.sizes["K"], self.resources)
         self._check_history(config.history_nbytes, config, config.dt_max)
-        return PlantCore(config, self.start_time)
+        try:
+            return PlantCore(config, self.start_time)
+        except MemoryError:
+            raise self._unallocated(config.history_nbytes, config, config.dt_max) from None
 
     def _check_history(self, need: float, config: PlantConfig, dt: float) -> None:
-        """ConfigError when the delay history would need more than max_history_mib."""
+        """ConfigError when the delay history would need more than max_history_mib, or more
+        than any array can hold (2^63 bytes, whatever the limit)."""
         limit = float(self.block("max_history_mib"))
         if need > limit * 2**20:
             raise ConfigError(
@@ -93,9 +97,37 @@ class PlantModel(Model):
                 f"{config.n_cells}, τ_max = {config.delay.tau_max:g} s, internal step "
                 f"{dt:g} s), more than max_history_mib = {limit:g}",
             )
+        if need >= 2.0**63:
+            raise self._unallocated(need, config, dt)
+
+    def _unallocated(self, need: float, config: PlantConfig, dt: float) -> ConfigError:
+        """The error for a delay history within max_history_mib that the process could not
+        allocate (a limit raised beyond the machine's memory)."""
+        return ConfigError(
+            "max_history_mib",
+            f"the delay history of {need / 2**20:.4g} MiB (n_cells = {config.n_cells}, τ_max = "
+            f"{config.delay.tau_max:g} s, internal step {dt:g} s) could not be allocated: it is "
+            f"within max_history_mib = {float(self.block('max_history_mib')):g}, but more than "
+            "this process can have; lower the limit, or use fewer cells or a longer dt_max",
+        )
 
     def internal_steps(self, h: float) -> float:
         return step_count(h / float(self.block("dt_max")))
+
+    def _check_step(self, t: float, h: float) -> None:
+        super()._check_step(t, h)
+        # An internal step costs in proportion to the cells: a million cells make each one
+        # about a quarter of a second, so max_internal_steps alone does not bound a call.
+        m, cells = self.internal_steps(h), int(self.block("n_cells"))
+        limit = float(self.block("max_cell_steps"))
+        if m * cells > limit:
+            raise InputError(
+                "communicationStepSize",
+                f"= {h:g} s needs {m:.4g} internal steps {self.internal_step_rule(h)} of "
+                f"n_cells = {cells} cells each, {m * cells:.4g} cell steps, more than "
+                f"max_cell_steps = {limit:g}: take smaller steps, use fewer cells or raise "
+                "the limit",
+            )
 
     def core_built(self) -> None:
         self._positions_stale = True
@@ -126,11 +158,14 @@ class PlantModel(Model):
         if dt < cfg.dt_max:
             self._check_history(history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt), cfg, dt)
         u_rate = self.rates[self.layout.blocks["u"][1]]
-        self.warnings.extend(
-            self.core.step(
+        try:
+            warnings = self.core.step(
                 t, h, self.block("theta"), self.block("theta_dot"), self.block("u"), u_rate
             )
-        )
+        except MemoryError:
+            need = history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, min(dt, cfg.dt_max))
+            raise self._unallocated(need, cfg, min(dt, cfg.dt_max)) from None
+        self.warnings.extend(warnings)
         # After the step the boxes are at θ + θ'·h until the master sets new positions.
         self._positions_stale = False
 

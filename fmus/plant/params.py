@@ -126,6 +126,13 @@ PLANT_PARAMETERS: tuple[ParamSpec, ...] = (
         doc="a step h needing more than this many internal steps ⌈h/dt_max⌉ is refused (fmi2Error)",
     ),
     ParamSpec(
+        "max_cell_steps", 1.2e7,
+        "refuse a communication step of more internal steps times cells (a few seconds)", "",
+        meaning="the limit of internal steps times cells per communication step", gt=0.0,
+        doc="a step h whose ⌈h/dt_max⌉ internal steps times n_cells exceed this is refused "
+        "(fmi2Error): the work of a step grows with both",
+    ),
+    ParamSpec(
         "max_history_mib", 2048.0,
         "refuse a delay history (n_cells, tau, dt_max) needing more memory [MiB]", "",
         meaning="the limit of the delay history's memory", gt=0.0,

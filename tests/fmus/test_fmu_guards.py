@@ -6,6 +6,7 @@ and they declare the true dependencies of their initial unknowns."""
 from __future__ import annotations
 
 import math
+import time
 import xml.etree.ElementTree as ET
 import zipfile
 
@@ -66,6 +67,34 @@ def test_a_plant_step_too_short_for_any_history_is_refused_with_its_size(plant_f
     fmu.free()
 
 
+def test_a_plant_step_of_too_many_cell_steps_is_refused_before_it_runs(plant_fmu):
+    # Found while adding make fuzz's combo trials: with no delay (so no history to limit) a million
+    # cells and dt_max = 1e-4, one step of h = 0.01 (100 internal steps, far below
+    # max_internal_steps) took 23 s, and h = 1 would have taken 40 minutes.
+    fmu = start(plant_fmu, {"n_cells": 1_000_000, "tau": 0.0, "dt_max": 1e-4})
+    t0 = time.perf_counter()
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 0.01))
+    assert time.perf_counter() - t0 < 1.0
+    refused(
+        err,
+        "communicationStepSize",
+        "needs 100 internal steps of at most dt_max = 0.0001 s of n_cells = 1000000 cells",
+        "1e+08 cell steps, more than max_cell_steps = 1.2e+07",
+    )
+    fmu.free()
+    # at the default grid the limit is max_internal_steps' own: 10000 steps of 1200 cells
+    fmu = start(plant_fmu, {"max_internal_steps": 20_000})
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 100.01))
+    refused(err, "1.2e+07 cell steps", "max_cell_steps")
+    fmu.free()
+    # raised on purpose, it allows the step
+    fmu = start(plant_fmu, {"n_cells": 100_000, "tau": 0.0, "max_cell_steps": 2e6})
+    fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 0.2))  # 20 steps of 1e5 cells
+    fmu.free()
+
+
 def test_a_limit_raised_on_purpose_allows_the_longer_step(agents_fmu):
     fmu = start(agents_fmu, {"max_internal_steps": 1000})
     fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 5.0))  # 500 intervals of 0.01 s
@@ -79,6 +108,23 @@ def test_a_history_too_large_is_refused_at_initialisation_with_its_size(plant_fm
     with pytest.raises(FmuError) as err:
         start(plant_fmu, params)
     refused(err, "max_history_mib", "delay history would need", phrase)
+
+
+@pytest.mark.parametrize(
+    ("dt_max", "size"),
+    [
+        (1e-12, "1.831e+10 MiB"),  # 17 PiB: no process can have it (numpy's MemoryError)
+        (1e-16, "1.831e+14 MiB"),  # beyond any array (numpy's ValueError: array is too big)
+    ],
+)
+def test_a_history_within_a_raised_limit_that_cannot_be_allocated_is_named(plant_fmu, dt_max, size):
+    # Found by make fuzz's combo trials: max_history_mib raised to 2e9 with dt_max = 1e-7 let
+    # the history through its check, and the allocation's MemoryError was an internal error
+    # with a traceback.
+    with pytest.raises(FmuError) as err:
+        start(plant_fmu, {"dt_max": dt_max, "max_history_mib": 1e300})
+    text = refused(err, "max_history_mib", f"delay history of {size}", "could not be allocated")
+    assert "Traceback" not in text and ": internal " not in text
 
 
 @pytest.mark.parametrize(
