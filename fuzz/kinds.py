@@ -3,6 +3,7 @@ dealt (trial k of an FMU is of kind KINDS[k % len(KINDS)]).
 
 - param: a bad or borderline value for one parameter (each in turn), set before, during or
   after initialisation or with the wrong type's setter;
+- combo: several parameters at once, each inside its own bounds (their rules, work, memory);
 - input: a bad value for one input (each in turn): non-finite, huge, out of its domain;
 - derivative: fmi2SetRealInputDerivatives with bad orders, values and value references;
 - step: huge, tiny, negative, zero, NaN and infinite step sizes;
@@ -146,7 +147,14 @@ def kind_param(T: Trial) -> None:
         T.recover(inst)
         return
     T.outputs(inst, what)
-    step_names = [*names, *STEP_NAMES, "max_history_mib", "dt_max", "max_internal_steps"]
+    step_names = [
+        *names,
+        *STEP_NAMES,
+        "max_history_mib",
+        "dt_max",
+        "max_internal_steps",
+        "max_cell_steps",
+    ]
     for step in T.plan(3):
         T.ok(inst.set_real(list(step.inputs), list(step.inputs.values())))
         t = inst.time
@@ -155,6 +163,44 @@ def kind_param(T: Trial) -> None:
             T.recover(inst)
             return
         T.advanced(inst, t, step.h)
+
+
+# -- combo -------------------------------------------------------------------------------------
+def kind_combo(T: Trial) -> None:
+    """Several parameters at once, each inside its own bounds: the rules between them, and
+    the work and the memory they make, are what is tried. Initialisation and every step must
+    succeed, or be refused naming one of them (or the limits, or the step); the outputs must
+    stay finite, and each call must end before the watchdog."""
+    fmu = T.fmu
+    chosen = T.rng.sample(fmu.parameters, T.rng.randint(2, 6))
+    values = {p["name"]: fv.plausible(T.rng, p) for p in chosen}
+    names = [n for p in chosen for n in T.group(p["name"])]
+    names += ["max_history_mib", "max_internal_steps", "max_cell_steps", "dt_max"]
+    what = f" ({', '.join(f'{k} = {v!r}' for k, v in values.items())})"
+    inst = T.new()
+    T.ok(inst.instantiate())
+    T.ok(inst.setup())
+    T.ok(inst.enter())
+    for call in T.set_values(inst, values):
+        T.allowed(call, names, what)
+        if not call.ok:
+            T.recover(inst)
+            return
+    call = T.allowed(inst.exit(), names, what)
+    if not call.ok:
+        T.recover(inst)
+        return
+    T.outputs(inst, what)
+    step_names = [*names, *STEP_NAMES, *(n for i in fmu.inputs for n in T.input_names(i["name"]))]
+    for step in T.plan(T.rng.randint(1, 4)):
+        T.ok(inst.set_real(list(step.inputs), list(step.inputs.values())))
+        t = inst.time
+        h = step.h if T.rng.random() < 0.8 else T.rng.choice((0.1, 1.0, 10.0))
+        call = T.allowed(inst.do_step(t, h), step_names, what)
+        if not call.ok:
+            T.recover(inst)
+            return
+        T.advanced(inst, t, h)
 
 
 # -- input -------------------------------------------------------------------------------------
@@ -253,7 +299,7 @@ def kind_step(T: Trial) -> None:
     if not (math.isfinite(h) and h > 0.0):
         T.refused(call, ["communicationStepSize"], f" (h = {h!r})")
     else:
-        names = [*STEP_NAMES, "max_history_mib", "dt_max", "max_internal_steps"]
+        names = [*STEP_NAMES, "max_history_mib", "dt_max", "max_internal_steps", "max_cell_steps"]
         T.allowed(call, names, f" (h = {h!r})")
         if call.ok:
             T.advanced(inst, t, h)
@@ -1271,6 +1317,7 @@ def kind_vr(T: Trial) -> None:
 
 KINDS: dict[str, Callable[[Trial], None]] = {
     "param": kind_param,
+    "combo": kind_combo,
     "input": kind_input,
     "derivative": kind_derivative,
     "step": kind_step,

@@ -249,3 +249,34 @@ def bad_input(rng: random.Random, i: dict[str, Any]) -> float:
         span = hi - lo
         return rng.choice((lo - 10 * span, hi + 10 * span, lo - 1e3, hi + 1e6, -span, 2 * hi))
     return rng.choice(EXTREME_REALS)
+
+
+def plausible(rng: random.Random, p: dict[str, Any]) -> Any:
+    """A value inside the parameter's declared bounds (or its default, where the draw falls
+    outside them): the default scaled by up to six powers of ten either way, a bound's
+    neighbour, or one of its choices. What a user sweeping parameters may well set."""
+    default = p.get("start")
+    if p["choices"]:
+        return rng.choice(p["choices"])
+    if p["type"] == "String":
+        return default
+    if p["type"] == "Boolean":
+        return rng.random() < 0.5
+    if p["type"] == "Integer":
+        lo = int(p["ge"]) if p.get("ge") is not None else 0
+        hi = int(p["le"]) if p.get("le") is not None else max(lo + 1, 10 * int(default or 1))
+        value: Any = rng.choice(
+            (lo, hi, int(float(default or 1) * 10.0 ** rng.uniform(-2.0, 3.0)), rng.randint(lo, hi))
+        )
+        return value if in_spec(p, value) else default
+    base = float(default) if default is not None and math.isfinite(float(default)) else 1.0
+    base = base if base != 0.0 else rng.choice((1e-3, 1.0))
+    r = rng.random()
+    if r < 0.15 and p["allow_inf"]:
+        value = INF
+    elif r < 0.3 and _boundary(p):
+        value = rng.choice(_boundary(p))
+    else:
+        sign = -1.0 if rng.random() < 0.2 else 1.0
+        value = sign * base * 10.0 ** rng.uniform(-6.0, 6.0)
+    return value if in_spec(p, value) else default
