@@ -16,6 +16,7 @@ from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
 from fmus.plant.history import TableHistory
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
+from fmus.plant.space import step_weight
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Mapping
@@ -116,17 +117,25 @@ class PlantModel(Model):
 
     def _check_step(self, t: float, h: float) -> None:
         super()._check_step(t, h)
-        # An internal step costs in proportion to the cells: a million cells make each one
-        # about a quarter of a second, so max_internal_steps alone does not bound a call.
+        # An internal step costs in proportion to the cells (a million cells make each one
+        # about 0.2 s), and more where 2·n_cells makes a slow FFT length (up to 13 times), so
+        # max_internal_steps alone does not bound a call.
         m, cells = self.internal_steps(h), int(self.block("n_cells"))
+        weight, prime = step_weight(cells)
         limit = float(self.block("max_cell_steps"))
-        if m * cells > limit:
+        if m * cells * weight > limit:
+            slow = (
+                f" counted {weight:.3g} times (2·n_cells = {2 * cells} has the prime factor "
+                f"{prime}, a slow length for the transforms)"
+                if weight > 1.0
+                else ""
+            )
             raise InputError(
                 "communicationStepSize",
                 f"= {h:g} s needs {m:.4g} internal steps {self.internal_step_rule(h)} of "
-                f"n_cells = {cells} cells each, {m * cells:.4g} cell steps, more than "
-                f"max_cell_steps = {limit:g}: take smaller steps, use fewer cells or raise "
-                "the limit",
+                f"n_cells = {cells} cells each{slow}, {m * cells * weight:.4g} cell steps, more "
+                f"than max_cell_steps = {limit:g}: take smaller steps, use fewer cells"
+                f"{' or a size with small factors' if weight > 1.0 else ''} or raise the limit",
             )
 
     def core_built(self) -> None:

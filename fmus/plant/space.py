@@ -57,6 +57,37 @@ def dst1(x: np.ndarray) -> np.ndarray:
     return dst1_of_odd(odd_extension(np.asarray(x, dtype=float)))
 
 
+#: What an internal step costs at a slow transform length (2·n_cells with a prime factor p,
+#: p² > 2·n_cells, for which numpy's FFT falls back to Bluestein's algorithm), in steps at a
+#: fast length of as many cells: measured 1.5 at 1201 cells, 4.1 at 10007, 3.7 at 100003 and
+#: 13.5 at 974271 (where the FFTs, most of a step, are 26 times slower).
+_SLOW_STEP = ((2**19, 4.0), (2**63, 13.5))
+
+
+def _prime_factors(n: int) -> list[int]:
+    out, p = [], 2
+    while p * p <= n:
+        while n % p == 0:
+            out.append(p)
+            n //= p
+        p += 1 if p == 2 else 2
+    return [*out, n] if n > 1 else out
+
+
+def step_weight(n_cells: int) -> tuple[float, int]:
+    """(w, p): what one internal step of n_cells cells costs, in steps of as many cells at a
+    fast transform length, and the largest prime factor p of that length L = 2·n_cells.
+
+    The sine transforms are FFTs of length L. Lengths whose prime factors are small (below
+    √L) are fast, or within a factor 2 of the fastest, and count 1; a factor above √L makes
+    numpy use Bluestein's algorithm and the step counts as _SLOW_STEP says."""
+    length = 2 * n_cells
+    largest = _prime_factors(length)[-1]
+    if largest * largest <= length or length < 50:
+        return 1.0, largest
+    return next(w for below, w in _SLOW_STEP if length < below), largest
+
+
 def sine_eigenvalues(n_cells: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
     """(μ_k, σ_k), k = 1..N−1: the eigenvalues of M and S on the sine vectors."""
     cos = np.cos(np.pi * np.arange(1, n_cells) / n_cells)

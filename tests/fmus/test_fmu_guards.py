@@ -89,6 +89,20 @@ def test_a_plant_step_of_too_many_cell_steps_is_refused_before_it_runs(plant_fmu
         fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 100.01))
     refused(err, "1.2e+07 cell steps", "max_cell_steps")
     fmu.free()
+    # Found by make fuzz's combo trials (a hang, plant:combo:583 of seed 2): at 974271 cells,
+    # 2·n_cells = 2·3·324757 makes the FFTs 26 times slower, and one internal step took 2.7 s
+    # against 0.2 s at a million cells. Such a step is counted 13.5 times.
+    fmu = start(plant_fmu, {"n_cells": 974_271, "tau": 0.0})
+    with pytest.raises(FmuError) as err:
+        fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 0.01))
+    refused(
+        err,
+        "needs 1 internal steps",
+        "of n_cells = 974271 cells each counted 13.5 times (2·n_cells = 1948542 has the prime "
+        "factor 324757, a slow length for the transforms), 1.315e+07 cell steps",
+        "a size with small factors",
+    )
+    fmu.free()
     # raised on purpose, it allows the step
     fmu = start(plant_fmu, {"n_cells": 100_000, "tau": 0.0, "max_cell_steps": 2e6})
     fmu.call("fmi2DoStep", lambda: fmu.slave.doStep(0.0, 0.2))  # 20 steps of 1e5 cells

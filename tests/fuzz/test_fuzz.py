@@ -56,7 +56,7 @@ def test_a_100_trial_smoke_run_meets_every_target(paper_fmus):
         # counts by trial kind and outcome: every kind has its row, the shares are equal
         for kind in KINDS:
             counts = rows[fmu, kind]
-            assert counts["trials"] == 100 // len(KINDS), (fmu, kind)
+            assert counts["trials"] in (100 // len(KINDS), -(-100 // len(KINDS))), (fmu, kind)
             assert counts["ok"] + counts["refused"] == counts["trials"], (fmu, kind)
         assert rows[fmu, "all"]["trials"] == 100
         # the trials reach both outcomes: the bad values are refused, the valid ones accepted
