@@ -166,14 +166,22 @@ def kind_param(T: Trial) -> None:
 
 
 # -- combo -------------------------------------------------------------------------------------
+_LIMITS = ("max_internal_steps", "max_cell_steps", "max_history_mib")
+
+
 def kind_combo(T: Trial) -> None:
-    """Several parameters at once, each inside its own bounds: the rules between them, and
-    the work and the memory they make, are what is tried. Initialisation and every step must
+    """Several parameters at once, each inside its own bounds (the limits only lowered): the
+    rules between them, and the work and the memory they make, are what is tried. Initialisation and every step must
     succeed, or be refused naming one of them (or the limits, or the step); the outputs must
     stay finite, and each call must end before the watchdog."""
     fmu = T.fmu
     chosen = T.rng.sample(fmu.parameters, T.rng.randint(2, 6))
     values = {p["name"]: fv.plausible(T.rng, p) for p in chosen}
+    for p in chosen:
+        # A limit raised on purpose allows long calls and large memory: only lower ones here.
+        if p["name"] in _LIMITS and not values[p["name"]] <= p["start"]:
+            lowered = max(1.0, p["start"] * 10.0 ** -T.rng.uniform(0.0, 6.0))
+            values[p["name"]] = type(p["start"])(lowered)
     names = [n for p in chosen for n in T.group(p["name"])]
     names += ["max_history_mib", "max_internal_steps", "max_cell_steps", "dt_max"]
     what = f" ({', '.join(f'{k} = {v!r}' for k, v in values.items())})"
