@@ -132,7 +132,7 @@ def test_a_history_too_large_is_refused_at_initialisation_with_its_size(plant_fm
     ],
 )
 def test_a_history_within_a_raised_limit_that_cannot_be_allocated_is_named(plant_fmu, dt_max, size):
-    # Found by make fuzz's combo trials: max_history_mib raised to 2e9 with dt_max = 1e-7 let
+    # Found by make fuzz's combo trials: max_history_mib = 7.4e5 with dt_max = 9.9e-8 let
     # the history through its check, and the allocation's MemoryError was an internal error
     # with a traceback.
     with pytest.raises(FmuError) as err:
