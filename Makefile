@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 FMUDIR := build/fmus
 
-.PHONY: venv cofmupy fmus demo figures test lint format bench clean sysdeps
+.PHONY: venv cofmupy fmus demo figures test lint format bench fuzz clean sysdeps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -47,7 +47,7 @@ format: venv
 
 # Debian packages the tests need: libtbb12 for ecos (ecospy's binaries link libtbb.so.12),
 # unzip for the C host (tests/chost/fmi_host.c), valgrind for the runtime's memory-safety
-# tests (tests/orchestrator/test_valgrind.py).
+# tests (tests/orchestrator/fmu/test_valgrind.py).
 # Quiet when installed; skipped where there is no apt-get.
 sysdeps:
 	@if command -v apt-get >/dev/null 2>&1 && ! (dpkg -s libtbb12 && dpkg -s unzip && dpkg -s valgrind) >/dev/null 2>&1; then \
@@ -66,6 +66,14 @@ bench: fmus
 	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/runtime_memory.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/step_control.py --fmus $(FMUDIR)
+
+# Random trials against the built FMUs (fuzz/): FUZZ_TRIALS per FMU, each with a 30 s watchdog,
+# in two worker processes; exits non-zero when a target is missed (crash, hang, fmi2Fatal, a
+# silent non-finite output, a state round trip that is not bit-exact, any other broken promise).
+FUZZ_TRIALS ?= 1000
+FUZZ_SEED   ?= 1
+fuzz: fmus
+	$(BIN)/python -m fuzz --fmus $(FMUDIR) --trials $(FUZZ_TRIALS) --seed $(FUZZ_SEED) --workers 2 --timeout 30
 
 clean:
 	rm -rf build results .pytest_cache

@@ -315,7 +315,18 @@ class Model(ABC):
         }
         #: the parameters the core was built with (a state restored with the same ones keeps it)
         self._core_key: tuple[Any, ...] | None = None
+        pars = [
+            e
+            for e in self.layout.elements
+            if e.var.causality == "parameter" and e.var.type == "Real"
+        ]
+        self._parameter_slots = np.array([e.slot for e in pars], dtype=np.int64)
+        self._parameter_names = [e.name for e in pars]
         self._set_defaults()
+        #: the usual size of each Real input and parameter (its default, at least 1): what an
+        #: overflow is blamed on is the value farthest above it
+        with np.errstate(invalid="ignore"):
+            self._usual = np.maximum(1.0, np.abs(self.reals))
         self._case_defaults()
 
     # -- values ---------------------------------------------------------------------------------
@@ -568,8 +579,11 @@ class Model(ABC):
 
     # -- life cycle ----------------------------------------------------------------------------
     def setup(self, start_time: float) -> None:
-        """fmi2SetupExperiment: the start time t0 [s]."""
-        self.start_time = float(start_time)
+        """fmi2SetupExperiment: the start time t0 [s], which must be finite."""
+        t0 = float(start_time)
+        if not math.isfinite(t0):
+            raise InputError("startTime", f"= {t0} is not finite; an experiment starts at a time")
+        self.start_time = t0
 
     def check_parameters(self) -> None:
         """Every parameter against its own spec, whether the active options use it or not. A
@@ -581,9 +595,12 @@ class Model(ABC):
                 e.var.spec.check(self._element_value(e), e.name)
 
     def ensure_core(self) -> Any:
-        """The core, built from the parameters when there is none (e.g. in initialisation)."""
+        """The core, built from the parameters when there is none (e.g. in initialisation).
+        An overflow while it is built (a history too large for its transforms) is not printed
+        by numpy: the outputs it makes non-finite are reported by `refresh`."""
         if self.core is None:
-            self.core = self.make_core()
+            with np.errstate(over="ignore", invalid="ignore"):
+                self.core = self.make_core()
             self._core_key = self._parameters_key()
             self.core_built()
         return self.core
@@ -626,24 +643,53 @@ class Model(ABC):
         self._fresh = True
 
     def _overflow(self) -> InputError:
-        """The error for outputs that became non-finite: it names the first such output and the
-        input (or input derivative) of the largest magnitude, which drove it there."""
+        """The error for outputs that became non-finite. It names the first such output and
+        what drove it there: of the inputs, their derivatives, the Real parameters and what a
+        model adds (`overflow_suspects`), the value farthest above its usual size (its default,
+        at least 1), a non-finite one first."""
         outs = self.reals[self._output_slots]
         bad = self._output_names[int(np.flatnonzero(~np.isfinite(outs))[0])]
-        values = np.concatenate([self.reals[self._input_slots], self.rates[self._input_slots]])
-        if not values.size:
+        ins, pars = self._input_slots, self._parameter_slots
+        suspects = list(self.overflow_suspects())
+        names = [
+            *self._input_names,
+            *(f"d{n}/dt" for n in self._input_names),
+            *self._parameter_names,
+            *(n for n, _, _ in suspects),
+        ]
+        if not names:
             return InputError(bad, "became non-finite")
-        names = [*self._input_names, *(f"d{n}/dt" for n in self._input_names)]
-        k = int(np.argmax(np.abs(values)))
+        values = np.concatenate(
+            [self.reals[ins], self.rates[ins], self.reals[pars], [v for _, v, _ in suspects]]
+        )
+        usual = np.concatenate(
+            [self._usual[ins], np.ones(ins.size), self._usual[pars], [u for _, _, u in suspects]]
+        )
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            score = np.abs(values) / usual  # an infinite limit (R = inf) at its usual: nan
+        score = np.where(np.isnan(values), np.inf, np.nan_to_num(score, nan=0.0, posinf=np.inf))
+        k = int(np.argmax(score))
+        kind = "input" if k < 2 * ins.size else "parameter"
         return InputError(
             names[k],
-            f"= {values[k]:g} made {bad} non-finite at t = {self.time:g} s (a finite input that "
-            "overflows the model)",
+            f"= {values[k]:g} made {bad} non-finite at t = {self.time:g} s (of the inputs and "
+            f"parameters, the {kind} farthest above its usual size {usual[k]:g}: a finite "
+            "value that overflows the model)",
         )
 
-    def internal_steps(self, h: float) -> int:
-        """How many internal steps a communication step h takes (the limit applies to it)."""
-        return 1
+    def overflow_suspects(self) -> Iterable[tuple[str, float, float]]:
+        """(name, value, usual size) of what else, beyond the inputs and Real parameters, can
+        make an output overflow (e.g. a table's values)."""
+        return ()
+
+    def internal_steps(self, h: float) -> float:
+        """How many internal steps a communication step h takes (the limit applies to it);
+        inf when there are too many to count."""
+        return 1.0
+
+    def internal_step_rule(self, h: float) -> str:
+        """What bounds the internal steps of a step h, for the limit's message."""
+        return f"of at most dt_max = {float(self.block('dt_max')):g} s"
 
     def _check_step(self, t: float, h: float) -> None:
         if not (math.isfinite(h) and h > 0.0):
@@ -654,14 +700,19 @@ class Model(ABC):
                 f"= {t!r} does not continue from the model's time {self.time!r}: each step "
                 "starts where the last one ended",
             )
+        if not t + h > t:
+            raise InputError(
+                "communicationStepSize",
+                f"= {h:g} s is below the resolution of the time t = {t!r} s (t + h == t): the "
+                "step would not advance time",
+            )
         if "max_internal_steps" in self._vars:
             limit = int(self.block("max_internal_steps"))
             m = self.internal_steps(h)
             if m > limit:
-                dt_max = float(self.block("dt_max"))
                 raise InputError(
                     "communicationStepSize",
-                    f"= {h:g} s needs {m} internal steps of at most dt_max = {dt_max:g} s, more "
+                    f"= {h:g} s needs {m:.4g} internal steps {self.internal_step_rule(h)}, more "
                     f"than max_internal_steps = {limit}: take smaller steps or raise the limit",
                 )
 
@@ -702,24 +753,93 @@ class Model(ABC):
         }
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        """Return to a state made by `get_state`, rebuilding the core from its parameters."""
-        meta, arrays = state["meta"], state["arrays"]
-        for name, store in (("reals", self.reals), ("ints", self.ints), ("bools", self.bools)):
-            if np.shape(arrays[name]) != store.shape:
-                raise InputError("state", f"holds {name} of shape {np.shape(arrays[name])}")
+        """Return to a state made by `get_state`, rebuilding the core from its parameters.
+
+        The state may come from the host's bytes (fmi2DeSerializeFMUstate): one this model
+        cannot have made is refused with InputError("state", …) saying what is wrong, and a
+        refused state, like one whose parameters or core the rebuilt core refuses, changes
+        nothing.
+        """
+        meta, arrays = self._checked_state(state)
+        saved = (
+            self.reals.copy(),
+            self.ints.copy(),
+            self.bools.copy(),
+            self.rates.copy(),
+            list(self.strings),
+            (self.start_time, self.time, self.initialized, self.core, self._fresh, self._core_key),
+            self.extra_state(),
+        )
+        # A kept core is restored in place: what it was goes back too if the state is refused.
+        core_before = self.core.snapshot() if self.core is not None else None
+        try:
+            self._restore(meta, arrays)
+        except BaseException:
+            reals, ints, bools, rates, strings, scalars, extra = saved
+            self.reals[:], self.ints[:], self.bools[:], self.rates[:] = reals, ints, bools, rates
+            self.strings[:] = strings
+            self.start_time, self.time, self.initialized, self.core, self._fresh = scalars[:5]
+            self._core_key = scalars[5]
+            if self.core is not None and core_before is not None:
+                self.core.restore(core_before)
+            self.after_restore(extra)
+            raise
+
+    def _checked_state(self, state: Any) -> tuple[Mapping[str, Any], Mapping[str, np.ndarray]]:
+        """The metadata and arrays of a state, each of the type and shape get_state makes."""
+
+        def bad(what: str) -> InputError:
+            return InputError("state", f"is not a state of this model: {what}")
+
+        meta = state.get("meta") if isinstance(state, dict) else None
+        arrays = state.get("arrays") if isinstance(state, dict) else None
+        if not isinstance(meta, dict) or not isinstance(arrays, dict):
+            raise bad("it has no metadata or no arrays")
+        counts = self.layout.counts
+        for name, kinds, n in (
+            ("reals", "f", counts["Real"]),
+            ("ints", "iu", counts["Integer"]),
+            ("bools", "b", counts["Boolean"]),
+            ("rates", "f", counts["Real"]),
+        ):
+            a = arrays.get(name)
+            if not isinstance(a, np.ndarray) or a.dtype.kind not in kinds or a.shape != (n,):
+                held = "nothing" if a is None else f"{np.asarray(a).dtype} of shape {np.shape(a)}"
+                raise bad(f"its {name} must be {n} values of kind {kinds!r}, not {held}")
+        strings = meta.get("strings")
+        if not (
+            isinstance(strings, list)
+            and len(strings) == counts["String"]
+            and all(isinstance(x, str) for x in strings)
+        ):
+            raise bad(
+                f"its strings must be a list of {counts['String']} strings, not {strings!r:.80}"
+            )
+        for key in ("start_time", "time"):
+            v = meta.get(key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise bad(f"its {key} = {v!r:.40} is not a finite time")
+        for key, value in {"initialized": False, "has_core": False, **self.extra_state()}.items():
+            if type(meta.get(key)) is not type(value):
+                raise bad(f"its {key} = {meta.get(key)!r:.40} is not a {type(value).__name__}")
+        return meta, arrays
+
+    def _restore(self, meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> None:
         self.reals[:] = arrays["reals"]
         self.ints[:] = arrays["ints"]
         self.bools[:] = arrays["bools"]
         self.rates[:] = arrays["rates"]
-        self.strings[:] = [str(s) for s in meta["strings"]]
+        self.strings[:] = meta["strings"]
         self.start_time = float(meta["start_time"])
         self.time = float(meta["time"])
-        self.initialized = bool(meta["initialized"])
+        self.initialized = meta["initialized"]
+        self._fresh = False
         if not meta["has_core"]:
             self.core = None
         else:
             # The core is kept when the parameters are those it was built with: a checkpoint
-            # of its own history then rolls back in place.
+            # of its own history then rolls back in place (core.restore checks everything
+            # before it changes anything, so a refused state leaves the kept core as it was).
             if self.core is None or self._core_key != self._parameters_key():
                 self.core = None
                 self.ensure_core()
@@ -729,7 +849,6 @@ class Model(ABC):
                 {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
             )
         self.after_restore(meta)
-        self._fresh = False
 
     # -- what each model provides -----------------------------------------------------------------
     @abstractmethod
@@ -759,3 +878,11 @@ class Model(ABC):
 
 
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}
+
+
+def step_count(ratio: float) -> float:
+    """⌈ratio⌉ (at least 1) steps of a length that fits `ratio` times; inf when the ratio
+    overflowed."""
+    if not math.isfinite(ratio):
+        return math.inf
+    return float(max(1, math.ceil(ratio - 1e-9)))

@@ -5,18 +5,21 @@ Sizes: n agents (boxes) and K profile points, fixed at build time.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from fmus.common.errors import ConfigError
-from fmus.common.model import Dep, Model, Var, params
+import numpy as np
+
+from fmus.common.errors import ConfigError, InputError
+from fmus.common.model import Dep, Model, Var, params, step_count
 from fmus.common.paper import paper_positions
 from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
+from fmus.plant.history import TableHistory
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
+from fmus.plant.space import step_weight
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Iterable, Mapping
 
 _AGENT = ("n",)
 
@@ -79,10 +82,14 @@ class PlantModel(Model):
     def make_core(self) -> PlantCore:
         config = plant_config(self.parameters(), self.sizes["n"], self.sizes["K"], self.resources)
         self._check_history(config.history_nbytes, config, config.dt_max)
-        return PlantCore(config, self.start_time)
+        try:
+            return PlantCore(config, self.start_time)
+        except MemoryError:
+            raise self._unallocated(config.history_nbytes, config, config.dt_max) from None
 
     def _check_history(self, need: float, config: PlantConfig, dt: float) -> None:
-        """ConfigError when the delay history would need more than max_history_mib."""
+        """ConfigError when the delay history would need more than max_history_mib, or more
+        than any array can hold (2^63 bytes, whatever the limit)."""
         limit = float(self.block("max_history_mib"))
         if need > limit * 2**20:
             raise ConfigError(
@@ -91,9 +98,45 @@ class PlantModel(Model):
                 f"{config.n_cells}, τ_max = {config.delay.tau_max:g} s, internal step "
                 f"{dt:g} s), more than max_history_mib = {limit:g}",
             )
+        if need >= 2.0**63:
+            raise self._unallocated(need, config, dt)
 
-    def internal_steps(self, h: float) -> int:
-        return max(1, math.ceil(h / float(self.block("dt_max")) - 1e-9))
+    def _unallocated(self, need: float, config: PlantConfig, dt: float) -> ConfigError:
+        """The error for a delay history within max_history_mib that the process could not
+        allocate (a limit raised beyond the machine's memory)."""
+        return ConfigError(
+            "max_history_mib",
+            f"the delay history of {need / 2**20:.4g} MiB (n_cells = {config.n_cells}, τ_max = "
+            f"{config.delay.tau_max:g} s, internal step {dt:g} s) could not be allocated: it is "
+            f"within max_history_mib = {float(self.block('max_history_mib')):g}, but more than "
+            "this process can have; lower the limit, or use fewer cells or a longer dt_max",
+        )
+
+    def internal_steps(self, h: float) -> float:
+        return step_count(h / float(self.block("dt_max")))
+
+    def _check_step(self, t: float, h: float) -> None:
+        super()._check_step(t, h)
+        # An internal step costs in proportion to the cells (a million cells make each one
+        # about 0.2 s), and more where 2·n_cells makes a slow FFT length (up to 13 times), so
+        # max_internal_steps alone does not bound a call.
+        m, cells = self.internal_steps(h), int(self.block("n_cells"))
+        weight, prime = step_weight(cells)
+        limit = float(self.block("max_cell_steps"))
+        if m * cells * weight > limit:
+            slow = (
+                f" counted {weight:.3g} times (2·n_cells = {2 * cells} has the prime factor "
+                f"{prime}, a slow length for the transforms)"
+                if weight > 1.0
+                else ""
+            )
+            raise InputError(
+                "communicationStepSize",
+                f"= {h:g} s needs {m:.4g} internal steps {self.internal_step_rule(h)} of "
+                f"n_cells = {cells} cells each{slow}, {m * cells * weight:.4g} cell steps, more "
+                f"than max_cell_steps = {limit:g}: take smaller steps, use fewer cells"
+                f"{' or a size with small factors' if weight > 1.0 else ''} or raise the limit",
+            )
 
     def core_built(self) -> None:
         self._positions_stale = True
@@ -124,16 +167,33 @@ class PlantModel(Model):
         if dt < cfg.dt_max:
             self._check_history(history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt), cfg, dt)
         u_rate = self.rates[self.layout.blocks["u"][1]]
-        self.warnings.extend(
-            self.core.step(
+        try:
+            warnings = self.core.step(
                 t, h, self.block("theta"), self.block("theta_dot"), self.block("u"), u_rate
             )
-        )
+        except MemoryError:
+            need = history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, min(dt, cfg.dt_max))
+            raise self._unallocated(need, cfg, min(dt, cfg.dt_max)) from None
+        self.warnings.extend(warnings)
         # After the step the boxes are at θ + θ'·h until the master sets new positions.
         self._positions_stale = False
+
+    def overflow_suspects(self) -> Iterable[tuple[str, float, float]]:
+        # A table history's values are not a Real parameter, but they can overflow the field.
+        history = self.core.cfg.history if self.core is not None else None
+        if isinstance(history, TableHistory):
+            yield "history_table", float(np.max(np.abs(np.asarray(history.values)))), 1.0
 
     def extra_state(self) -> dict[str, Any]:
         return {"positions_stale": self._positions_stale}
 
     def after_restore(self, meta: Mapping[str, Any]) -> None:
         self._positions_stale = bool(meta["positions_stale"])
+        if self.core is not None and meta.get("initialized"):
+            t, core_t = float(meta["time"]), self.core.t
+            if abs(t - core_t) > 1e-9 * max(1.0, abs(t)):
+                raise InputError(
+                    "state",
+                    f"is not a state of this model: its time {t!r} is not that of its field "
+                    f"({core_t!r})",
+                )

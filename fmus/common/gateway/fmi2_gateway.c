@@ -17,9 +17,12 @@
  *    fmi2FreeInstance. After fmi2Fatal only fmi2FreeInstance is accepted.
  *  - A mutex-protected registry of live instances: a component that is not one (NULL, freed,
  *    foreign) gets fmi2Error without its memory being touched, and fmi2FreeInstance ignores it.
- *    A per-instance registry of live FMU states does the same for FMU-state pointers. (A stale
- *    pointer whose address malloc has since handed to a new instance or state cannot be told
- *    apart from it; every other stale pointer is.)
+ *    A per-instance registry of live FMU states does the same for FMU-state pointers. The
+ *    fmi2Component and fmi2FMUstate values handed out are handles, not the records' addresses:
+ *    addresses inside inaccessible address space this library reserves and never releases. So
+ *    no handle is handed out twice in the process's life, by this library or by any other copy
+ *    of the gateway (another FMU, another extraction, this one loaded again): a stale or
+ *    foreign one is never taken for an instance or state of this library.
  *  - The resource location: file:///p, file:/p, file://localhost/p (scheme and host
  *    case-insensitive, every %XX decoded) and plain absolute paths; the folder must exist.
  *  - Logging: messages reach the host literally, as "%s"; status >= fmi2Warning always, fmi2OK
@@ -43,6 +46,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -139,6 +143,7 @@ static int gw_state_index(int state)
 
 typedef struct GwFmuState {
     struct GwFmuState *next;
+    void *handle;              /* what the host holds: the fmi2FMUstate value (gw_new_handle) */
     void *py;                  /* the Python state object (a reference the record owns) */
     int machine;               /* the instance's GwState when the state was taken */
     double lastSuccessfulTime; /* fmi2GetRealStatus(fmi2LastSuccessfulTime) then */
@@ -149,6 +154,7 @@ typedef struct GwFmuState {
 
 typedef struct {
     uint32_t magic;
+    void *handle;               /* what the host holds: the fmi2Component value (gw_new_handle) */
     fmi2CallbackFunctions host; /* copy of the host's callbacks */
     char *instanceName;         /* the host's instance name, as given */
     int debugLogging;           /* loggingOn / fmi2SetDebugLogging */
@@ -168,6 +174,38 @@ static pthread_mutex_t s_registry_mutex = PTHREAD_MUTEX_INITIALIZER;
 static GatewayInstance **s_live;
 static size_t s_nLive;
 static size_t s_capLive;
+/* Address space handles are taken from: 4096 handles per block, 16 bytes apart. */
+#define GW_HANDLE_BLOCK ((size_t)1 << 16)
+#define GW_HANDLE_STRIDE 16u
+static uintptr_t s_handleNext, s_handleEnd; /* the current block, under s_registry_mutex */
+
+/*
+ * A new handle for an instance or an FMU state, or NULL when no address space is left: the
+ * next address of a PROT_NONE block this library mapped and never unmaps. A counter that starts
+ * again at each load would give two gateways in one process (the plant's and the agents', or
+ * one FMU extracted twice, or unloaded and loaded again) the same handles, so that one took
+ * the other's states and instances for its own. An address of a live mapping is unique in the
+ * process, and this one is never malloc's either. Only compared, never dereferenced.
+ */
+static void *gw_new_handle(void)
+{
+    void *handle = NULL;
+    pthread_mutex_lock(&s_registry_mutex);
+    if (s_handleNext == s_handleEnd) {
+        void *block = mmap(NULL, GW_HANDLE_BLOCK, PROT_NONE,
+                           MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+        if (block != MAP_FAILED) {
+            s_handleNext = (uintptr_t)block;
+            s_handleEnd = s_handleNext + GW_HANDLE_BLOCK;
+        }
+    }
+    if (s_handleNext != s_handleEnd) {
+        handle = (void *)s_handleNext;
+        s_handleNext += GW_HANDLE_STRIDE;
+    }
+    pthread_mutex_unlock(&s_registry_mutex);
+    return handle;
+}
 
 static int gw_registry_add(GatewayInstance *gw)
 {
@@ -190,13 +228,16 @@ static int gw_registry_add(GatewayInstance *gw)
     return ok;
 }
 
-/* The live instance c is, or NULL; compares pointers only, so any value is safe. */
+/* The live instance whose handle c is, or NULL; compares values only, so any c is safe. */
 static GatewayInstance *gw_registry_find(fmi2Component c, int remove)
 {
     GatewayInstance *found = NULL;
+    if (c == NULL) {
+        return NULL;
+    }
     pthread_mutex_lock(&s_registry_mutex);
     for (size_t i = 0; i < s_nLive; ++i) {
-        if ((void *)s_live[i] == c) {
+        if (s_live[i]->handle == c) {
             found = s_live[i];
             if (remove) {
                 s_live[i] = s_live[--s_nLive];
@@ -359,6 +400,12 @@ static GatewayInstance *gw_begin(fmi2Component c, const char *call, int mask)
         return NULL;
     }
     return gw;
+}
+
+/* The worse of a result and of anything logged so far in the current call. */
+static fmi2Status gw_worst(const GatewayInstance *gw, fmi2Status status)
+{
+    return (int)gw->worst > (int)status ? gw->worst : status;
 }
 
 /* End of a call: the worse of the result and anything logged; fmi2Error/fmi2Fatal change state. */
@@ -1215,11 +1262,14 @@ static void gw_release_bridge(void)
 #define GW_BLOB_VERSION 1u
 #define GW_BLOB_HEADER 40
 
-/* The live FMU state `state` of this instance, or NULL; compares pointers only. */
+/* The live FMU state of this instance whose handle `state` is, or NULL; compares values only. */
 static GwFmuState *gw_find_state(GatewayInstance *gw, const void *state)
 {
+    if (state == NULL) {
+        return NULL;
+    }
     for (GwFmuState *s = gw->states; s != NULL; s = s->next) {
-        if ((const void *)s == state) {
+        if ((const void *)s->handle == state) {
             return s;
         }
     }
@@ -1404,13 +1454,14 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     gw->state = StInstantiated;
     gw->magic = GW_INSTANCE_MAGIC;
-    if (!gw_registry_add(gw)) {
+    gw->handle = gw_new_handle();
+    if (gw->handle == NULL || !gw_registry_add(gw)) {
         gw_log(gw, fmi2Error, "fmi2Instantiate: out of memory");
         gw_instance_free(gw);
         gw_release_bridge();
         return NULL;
     }
-    return gw;
+    return gw->handle;
 }
 
 void fmi2FreeInstance(fmi2Component c)
@@ -1613,8 +1664,12 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
                            *FMUstate);
         }
     }
-    status = gw->api->getState(gw->slave, &py);
+    /* A model that logged an error made no state, whatever it returned. */
+    status = gw_worst(gw, gw->api->getState(gw->slave, &py));
     if (status > fmi2Warning || py == NULL) {
+        if (py != NULL) {
+            gw->api->freeState(py); /* a result that came with an error is not a state */
+        }
         return gw_end(gw, status > fmi2Warning ? status : fmi2Error);
     }
     if (state == NULL) {
@@ -1622,6 +1677,12 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
         if (state == NULL) {
             gw->api->freeState(py);
             return gw_fail(gw, call, "out of memory");
+        }
+        state->handle = gw_new_handle();
+        if (state->handle == NULL) {
+            gw->api->freeState(py);
+            free(state);
+            return gw_fail(gw, call, "out of memory (no address space for a handle)");
         }
         state->next = gw->states;
         gw->states = state;
@@ -1635,7 +1696,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     state->machine = gw->state;
     state->lastSuccessfulTime = gw->lastSuccessfulTime;
     state->wantsToTerminate = gw->wantsToTerminate;
-    *FMUstate = state;
+    *FMUstate = state->handle;
     return gw_end(gw, status);
 }
 
@@ -1792,8 +1853,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         return gw_fail(gw, call, "the serialized FMU state is truncated or padded: %zu bytes of model state, its header says %llu",
                        size - GW_BLOB_HEADER, (unsigned long long)payload);
     }
-    status = gw->api->deserializeState(gw->slave, bytes + GW_BLOB_HEADER, size - GW_BLOB_HEADER, &py);
+    status = gw_worst(gw, gw->api->deserializeState(gw->slave, bytes + GW_BLOB_HEADER, size - GW_BLOB_HEADER, &py));
     if (status > fmi2Warning || py == NULL) {
+        if (py != NULL) {
+            gw->api->freeState(py); /* the model refused the bytes: no state to keep */
+        }
         return gw_end(gw, status > fmi2Warning ? status : fmi2Error);
     }
     if (state == NULL) {
@@ -1801,6 +1865,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         if (state == NULL) {
             gw->api->freeState(py);
             return gw_fail(gw, call, "out of memory");
+        }
+        state->handle = gw_new_handle();
+        if (state->handle == NULL) {
+            gw->api->freeState(py);
+            free(state);
+            return gw_fail(gw, call, "out of memory (no address space for a handle)");
         }
         state->next = gw->states;
         gw->states = state;
@@ -1814,7 +1884,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     state->machine = 1 << machineIndex;
     state->lastSuccessfulTime = lastTime;
     state->wantsToTerminate = wants != 0;
-    *FMUstate = state;
+    *FMUstate = state->handle;
     return gw_end(gw, status);
 }
 

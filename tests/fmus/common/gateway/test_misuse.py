@@ -51,6 +51,51 @@ def test_calls_after_free_instance_and_a_second_free_do_not_crash(probe_fmus, tm
         assert report[call] == [3, []], (call, report[call])
 
 
+@pytest.mark.parametrize("model", ["GwFull", "plant"])
+def test_a_freed_state_is_refused_after_a_new_one_took_its_memory(
+    probe_fmus, paper_fmus, tmp_path, model
+):
+    fmu = paper_fmus["plant"] if model == "plant" else probe_fmus["GwFull"]
+    report = _misuse(fmu, "reused_state", tmp_path)
+    assert report["distinct"]  # handles are never handed out twice
+    for result in report["set_stale"]:
+        _error(result, "fmi2SetFMUstate", "is not a live FMU state")
+    for result in report["free_stale"]:
+        _error(result, "fmi2FreeFMUstate", "is not a live FMU state")
+    assert all(r == [0, []] for r in report["set_fresh"])
+
+
+@pytest.mark.parametrize("model", ["GwFull", "plant"])
+def test_a_freed_instance_is_refused_after_a_new_one_took_its_memory(
+    probe_fmus, paper_fmus, tmp_path, model
+):
+    fmu = paper_fmus["plant"] if model == "plant" else probe_fmus["GwFull"]
+    report = _misuse(fmu, "reused_instance", tmp_path)
+    assert report["distinct"]
+    assert all(r == [3, []] for r in report["setup_stale"])  # freed: nobody to log it
+    # neither set up nor freed through the old handle
+    assert all(r == [0, 0, 0] for r in report["successor"])
+
+
+@pytest.mark.parametrize("peer", ["agents", "plant"])
+def test_another_gateways_instances_and_states_are_foreign(paper_fmus, tmp_path, peer):
+    # Found by make fuzz: each gateway counted its handles from the same start, so the plant's
+    # first instance and state had the agents' values, and the plant took the agents' state
+    # for its own (and would have freed it). The peer "plant" is a second extraction.
+    fmu = paper_fmus["plant"]
+    report = _misuse(fmu, "other_gateway", tmp_path, peer=str(paper_fmus[peer]))
+    assert report["distinct"]
+    for result in report["set_theirs"]:
+        _error(result, "fmi2SetFMUstate", "is not a live FMU state")
+    for result in report["free_theirs"]:
+        _error(result, "fmi2FreeFMUstate", "is not a live FMU state")
+    assert all(r == [0, []] for r in report["set_own"] + report["peer_set_own"])
+    assert report["setup_peer"] == [3, []]  # not an instance of this library: nobody to log it
+    assert report["peer_alive"] == [0, []]  # neither set up nor freed through this library
+    assert report["reloaded_distinct"]
+    assert report["reloaded_stale"] == [3, []]
+
+
 @pytest.mark.parametrize(
     ("model", "fail", "phrase"),
     [
@@ -117,6 +162,8 @@ def test_bad_bytes_to_deserialize_are_an_error(probe_fmus, paper_fmus, tmp_path,
         # pythonfmu's own reader (json) raises: the exception is the error.
         _error(report["corrupt"], "fmi2DeSerializeFMUstate: UnicodeDecodeError")
     else:
-        # GuardedSlave keeps the reader's error in the state and reports it when it is set.
-        assert report["corrupt"][0] == 0, report["corrupt"]
-        _error(report["corrupt_set"], "fmi2SetFMUstate", "unreadable")
+        # TableSlave refuses bytes its reader cannot read when they are deserialized.
+        _error(
+            report["corrupt"], "fmi2DeSerializeFMUstate", "the serialized FMU state is unreadable"
+        )
+        assert "corrupt_set" not in report  # no state was made
