@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
-import zipfile
 
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
-from fmu_helpers import start, step
+from fmu_helpers import interface, per_agent, record, start, step
 
 from fmus.agents.config import AgentsConfig
 from fmus.agents.core import AgentsCore
@@ -31,24 +29,15 @@ def test_validates_without_problems(agents_fmu):
 
 
 def test_interface_names_and_dependencies(agents_fmu):
-    with zipfile.ZipFile(agents_fmu) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    variables = root.find("ModelVariables").findall("ScalarVariable")
-    names = [v.get("name") for v in variables]
-    causality = {v.get("name"): v.get("causality") for v in variables}
-    for i in (1, 2):
-        for n in ("y", "w_minus", "w_plus"):
-            assert causality[f"{n}[{i}]"] == "input"
-        for n in ("theta", "theta_dot", "u", "f"):
-            assert causality[f"{n}[{i}]"] == "output"
-        for n in ("m", "k", "d", "r", "theta0"):
-            assert causality[f"{n}[{i}]"] == "parameter"
+    _, _, causality, deps = interface(agents_fmu)
+    expected = per_agent(
+        input=("y", "w_minus", "w_plus"),
+        output=("theta", "theta_dot", "u", "f"),
+        parameter=("m", "k", "d", "r", "theta0"),
+    )
+    assert {n: causality[n] for n in expected} == expected
     for n in ("law", "p", "eps", "R", "Gamma[1,1]", "Gamma[1,2]", "Gamma[2,1]", "Gamma[2,2]"):
         assert causality[n] == "parameter"
-    deps = {
-        names[int(u.get("index")) - 1]: [names[int(d) - 1] for d in u.get("dependencies").split()]
-        for u in root.find("ModelStructure").find("Outputs")
-    }
     assert deps["u[1]"] == ["y[1]", "y[2]"] and deps["theta[1]"] == []
     assert deps["f[2]"] == ["y[1]", "y[2]", "w_minus[2]", "w_plus[2]"]
 
@@ -138,18 +127,11 @@ def test_state_get_set_is_bit_exact(agents_fmu):
     runs = []
     for _ in range(2):
         fmu.slave.setFMUstate(state)
-        out = []
-        for k in range(50, 150):
-            step(fmu, k, 0.01)
-            out.append(fmu.get(OUTPUTS))
-        runs.append(out)
+        runs.append(record(fmu, range(50, 150), 0.01, OUTPUTS))
     blob = fmu.slave.serializeFMUstate(state)
     other = start(agents_fmu, name="agents2")
     other.slave.setFMUstate(other.slave.deSerializeFMUstate(blob))
-    out = []
-    for k in range(50, 150):
-        step(other, k, 0.01)
-        out.append(other.get(OUTPUTS))
+    out = record(other, range(50, 150), 0.01, OUTPUTS)
     assert runs[0] == runs[1] == out
     fmu.slave.freeFMUstate(state)
     fmu.free()

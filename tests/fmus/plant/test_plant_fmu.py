@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
-from fmu_helpers import FmuInstance, start, step
+from fmu_helpers import FmuInstance, interface, per_agent, record, start, step
 
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import PlantCore
@@ -21,24 +21,13 @@ def test_validates_without_problems(plant_fmu):
 
 
 def test_interface_names_and_dependencies(plant_fmu):
-    with zipfile.ZipFile(plant_fmu) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
-    variables = root.find("ModelVariables").findall("ScalarVariable")
-    names = [v.get("name") for v in variables]
-    causality = {v.get("name"): v.get("causality") for v in variables}
-    for i in (1, 2):
-        for n in ("theta", "theta_dot", "u"):
-            assert causality[f"{n}[{i}]"] == "input"
-        for n in ("y", "w_minus", "w_plus"):
-            assert causality[f"{n}[{i}]"] == "output"
+    root, names, causality, deps = interface(plant_fmu)
+    expected = per_agent(input=("theta", "theta_dot", "u"), output=("y", "w_minus", "w_plus"))
+    assert {n: causality[n] for n in expected} == expected
     assert causality["w_norm"] == "output"
     assert [n for n in names if n.startswith("w_profile[")] == [
         f"w_profile[{k}]" for k in range(1, 22)
     ]
-    deps = {
-        names[int(u.get("index")) - 1]: [names[int(d) - 1] for d in u.get("dependencies").split()]
-        for u in root.find("ModelStructure").find("Outputs")
-    }
     assert deps["y[2]"] == ["theta[2]"] and deps["w_plus[1]"] == ["theta[1]"]
     assert deps["w_norm"] == [] and deps["w_profile[3]"] == []
     cs = root.find("CoSimulation")
@@ -136,24 +125,15 @@ def test_state_get_set_is_bit_exact(plant_fmu):
     for k in range(120):
         step(fmu, k, 0.01)
     state = fmu.slave.getFMUstate()
-    first = []
-    for k in range(120, 240):
-        step(fmu, k, 0.01)
-        first.append(fmu.get(names))
+    first = record(fmu, range(120, 240), 0.01, names)
     fmu.slave.setFMUstate(state)
-    second = []
-    for k in range(120, 240):
-        step(fmu, k, 0.01)
-        second.append(fmu.get(names))
+    second = record(fmu, range(120, 240), 0.01, names)
     assert first == second
     # Serialized, into a fresh instance.
     blob = fmu.slave.serializeFMUstate(state)
     other = start(plant_fmu, name="plant2")
     other.slave.setFMUstate(other.slave.deSerializeFMUstate(blob))
-    third = []
-    for k in range(120, 240):
-        step(other, k, 0.01)
-        third.append(other.get(names))
+    third = record(other, range(120, 240), 0.01, names)
     assert first == third
     fmu.slave.freeFMUstate(state)
     fmu.free()
