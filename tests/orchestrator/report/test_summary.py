@@ -44,16 +44,16 @@ def test_metrics_are_integrals_of_the_records(cases):
 
 def test_the_verdict_follows_the_numbers(cases):
     fixed = fake_run(cases["fixed"], 0.10, 0.2)
-    good = summary_dict(
-        "paper",
-        "fmi",
-        [
-            fixed,
-            fake_run(cases["mobile"], 0.15, 0.26),
-            fake_run(cases["mobile_as_printed"], 0.07, 0.15),
-        ],
-        REPORT,
-    )
+
+    def summary(mobile: tuple[float, float], as_printed: tuple[float, float]) -> dict:
+        """The summary of fixed and the two theorem 1 cases, each given (rate, theta1)."""
+        mobiles = [
+            fake_run(cases["mobile"], *mobile),
+            fake_run(cases["mobile_as_printed"], *as_printed),
+        ]
+        return summary_dict("paper", "fmi", [fixed, *mobiles], REPORT)
+
+    good = summary((0.15, 0.26), (0.07, 0.15))
     laws = good["claims"]["laws"]
     assert laws["mobile"]["beats_fixed"] and not laws["mobile_as_printed"]["beats_fixed"]
     assert "`mobile` (law `theorem1`) reproduces" in good["claims"]["verdict"]
@@ -62,16 +62,7 @@ def test_the_verdict_follows_the_numbers(cases):
         in good["claims"]["verdict"]
     )
     # Swap the numbers: the verdict swaps with them.
-    bad = summary_dict(
-        "paper",
-        "fmi",
-        [
-            fixed,
-            fake_run(cases["mobile"], 0.07, 0.15),
-            fake_run(cases["mobile_as_printed"], 0.15, 0.26),
-        ],
-        REPORT,
-    )
+    bad = summary((0.07, 0.15), (0.15, 0.26))
     assert not bad["claims"]["laws"]["mobile"]["beats_fixed"]
     assert bad["claims"]["laws"]["mobile_as_printed"]["beats_fixed"]
     assert "`mobile` (law `theorem1`) does not reproduce" in bad["claims"]["verdict"]
