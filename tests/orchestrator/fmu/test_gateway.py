@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import ctypes
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -24,7 +23,6 @@ from orchestrator.fmu.gateway import GatewayBuildError, install_gateway
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-REPO_ROOT = Path(__file__).resolve().parents[3]
 MODULE_NAME = "gw_probe_slave"
 MODEL_IDENTIFIER = "GwProbe"
 BRIDGE_ARCNAME = "binaries/linux64/dps/libdps_pybridge.so"
@@ -266,22 +264,11 @@ def _simulate(spec: dict, report: dict) -> dict:
 
 def _run_scenario(tmp_path: Path, fmu: Path, spec: dict[str, object]) -> dict:
     """Run ``_scenario`` in a subprocess; fail (not crash) on a signal or non-zero exit."""
+    # Imported here: the scenario process runs this file without the tests' folders on its path.
+    from gwtools import run_json_script
+
     spec = {"unzip": str(tmp_path / "unzipped"), **spec, "fmu": str(fmu)}
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO_ROOT), env.get("PYTHONPATH")]))
-    result = subprocess.run(
-        [sys.executable, __file__, json.dumps(spec)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=env,
-        cwd=tmp_path,
-    )
-    assert result.returncode == 0, (
-        f"scenario {spec} died with exit code {result.returncode}\n"
-        f"stdout:\n{result.stdout}\nstderr:\n{result.stderr}"
-    )
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return run_json_script(Path(__file__), [json.dumps(spec)], tmp_path, 60, f"scenario {spec}")
 
 
 def _messages(report: dict, status: int | None = None) -> list[str]:
@@ -295,24 +282,16 @@ def _messages(report: dict, status: int | None = None) -> list[str]:
 @pytest.fixture(scope="session")
 def raw_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Build the probe FMU with plain pythonfmu (no gateway) once per session."""
-    from pythonfmu.builder import FmuBuilder
+    from gwprobes import build_pythonfmu
 
-    source_dir = tmp_path_factory.mktemp("probe_src")
-    script = source_dir / f"{MODULE_NAME}.py"
-    script.write_text(SLAVE_SOURCE)
-    out_dir = tmp_path_factory.mktemp("probe_raw")
-    try:
-        fmu = FmuBuilder.build_FMU(
-            script,
-            dest=out_dir / f"{MODEL_IDENTIFIER}.fmu",
-            canGetAndSetFMUstate=True,
-            canSerializeFMUstate=True,
-        )
-    finally:
-        while str(source_dir) in sys.path:
-            sys.path.remove(str(source_dir))
-        sys.modules.pop(MODULE_NAME, None)
-    return Path(fmu)
+    return build_pythonfmu(
+        SLAVE_SOURCE,
+        MODULE_NAME,
+        tmp_path_factory.mktemp("probe_src"),
+        tmp_path_factory.mktemp("probe_raw") / f"{MODEL_IDENTIFIER}.fmu",
+        canGetAndSetFMUstate=True,
+        canSerializeFMUstate=True,
+    )
 
 
 @pytest.fixture(scope="session")
@@ -357,28 +336,33 @@ def test_install_layout_and_idempotence(raw_fmu: Path, tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == [fmu.name]  # no temp files left behind
 
 
+def _inspect_library(fmu: Path, arcname: str, folder: Path, *command: str) -> str:
+    """The output of COMMAND on the FMU's library `arcname`, copied into folder."""
+    library = folder / Path(arcname).name
+    with zipfile.ZipFile(fmu) as z:
+        library.write_bytes(z.read(arcname))
+    return subprocess.run(
+        [*command, str(library)], capture_output=True, text=True, check=True
+    ).stdout
+
+
+def _exported(fmu: Path, arcname: str, folder: Path) -> set[str]:
+    """The symbols the FMU's library `arcname` defines for the dynamic linker (nm -D)."""
+    out = _inspect_library(fmu, arcname, folder, "nm", "-D", "--defined-only")
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
 @pytest.mark.skipif(shutil.which("readelf") is None, reason="readelf not available")
 def test_neither_library_needs_libpython(gateway_fmu: Path, tmp_path: Path) -> None:
-    with zipfile.ZipFile(gateway_fmu) as z:
-        for arcname in (OUTER_ARCNAME, BRIDGE_ARCNAME):
-            library = tmp_path / Path(arcname).name
-            library.write_bytes(z.read(arcname))
-            dynamic = subprocess.run(
-                ["readelf", "-d", str(library)], capture_output=True, text=True, check=True
-            ).stdout
-            needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
-            assert needed and not [line for line in needed if "libpython" in line], needed
+    for arcname in (OUTER_ARCNAME, BRIDGE_ARCNAME):
+        dynamic = _inspect_library(gateway_fmu, arcname, tmp_path, "readelf", "-d")
+        needed = [line for line in dynamic.splitlines() if "(NEEDED)" in line]
+        assert needed and not [line for line in needed if "libpython" in line], needed
 
 
 @pytest.mark.skipif(shutil.which("nm") is None, reason="nm not available")
 def test_gateway_exports_only_fmi2_functions(gateway_fmu: Path, tmp_path: Path) -> None:
-    library = tmp_path / "gateway.so"
-    with zipfile.ZipFile(gateway_fmu) as z:
-        library.write_bytes(z.read(OUTER_ARCNAME))
-    out = subprocess.run(
-        ["nm", "-D", "--defined-only", str(library)], capture_output=True, text=True, check=True
-    ).stdout
-    exported = {line.split()[-1] for line in out.splitlines() if line.strip()}
+    exported = _exported(gateway_fmu, OUTER_ARCNAME, tmp_path)
     expected = {
         "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
         "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
@@ -391,13 +375,7 @@ def test_gateway_exports_only_fmi2_functions(gateway_fmu: Path, tmp_path: Path) 
         "fmi2GetRealStatus", "fmi2GetIntegerStatus", "fmi2GetBooleanStatus", "fmi2GetStringStatus",
     }  # fmt: skip
     assert exported == expected
-    bridge = tmp_path / "bridge.so"
-    with zipfile.ZipFile(gateway_fmu) as z:
-        bridge.write_bytes(z.read(BRIDGE_ARCNAME))
-    out = subprocess.run(
-        ["nm", "-D", "--defined-only", str(bridge)], capture_output=True, text=True, check=True
-    ).stdout
-    assert {line.split()[-1] for line in out.splitlines() if line.strip()} == {"dps_bridge_api"}
+    assert _exported(gateway_fmu, BRIDGE_ARCNAME, tmp_path) == {"dps_bridge_api"}
 
 
 def test_missing_compiler_raises(raw_fmu: Path, tmp_path: Path) -> None:

@@ -215,23 +215,34 @@ PROBES = {
 }
 
 
+def build_pythonfmu(source: str, module: str, src: Path, dest: Path, **options) -> Path:
+    """Write `source` as src/MODULE.py and build it with pythonfmu into the FMU `dest`."""
+    from pythonfmu.builder import FmuBuilder
+
+    src.mkdir(parents=True, exist_ok=True)
+    script = src / f"{module}.py"
+    script.write_text(source)
+    try:
+        fmu = FmuBuilder.build_FMU(script, dest=dest, **options)
+    finally:
+        # pythonfmu's builder imports the script in this process: leave no trace of it.
+        while str(src) in sys.path:
+            sys.path.remove(str(src))
+        sys.modules.pop(module, None)
+    return Path(fmu)
+
+
 def build_probe(identifier: str, work: Path) -> Path:
     """Build the probe `identifier` with pythonfmu, then install the runtime; return the FMU.
 
     GwInfo also carries the project's `fmus` package and this environment's site directories
     (resources/dps_environment.json), as the project's FMUs do.
     """
-    from pythonfmu.builder import FmuBuilder
-
     import fmus
     from fmus.common.environment import ENVIRONMENT_FILE
     from orchestrator.fmu.gateway import install_gateway
 
     module, source = PROBES[identifier]
-    src = work / "src"
-    src.mkdir(parents=True, exist_ok=True)
-    script = src / f"{module}.py"
-    script.write_text(source)
     project_files = []
     if identifier == "GwInfo":
         package = work / "fmus"
@@ -241,19 +252,15 @@ def build_probe(identifier: str, work: Path) -> Path:
         environment = work / ENVIRONMENT_FILE
         environment.write_text(json.dumps({"site": site.getsitepackages()}))
         project_files = [package, environment]
-    try:
-        fmu = FmuBuilder.build_FMU(
-            script,
-            dest=work / f"{identifier}.fmu",
-            project_files=project_files,
-            canGetAndSetFMUstate=True,
-            canSerializeFMUstate=True,
-            canInterpolateInputs=True,
-        )
-    finally:
-        # pythonfmu's builder imports the script in this process: leave no trace of it.
-        while str(src) in sys.path:
-            sys.path.remove(str(src))
-        sys.modules.pop(module, None)
-    install_gateway(Path(fmu))
-    return Path(fmu)
+    fmu = build_pythonfmu(
+        source,
+        module,
+        work / "src",
+        work / f"{identifier}.fmu",
+        project_files=project_files,
+        canGetAndSetFMUstate=True,
+        canSerializeFMUstate=True,
+        canInterpolateInputs=True,
+    )
+    install_gateway(fmu)
+    return fmu

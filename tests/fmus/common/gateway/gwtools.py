@@ -62,20 +62,26 @@ def run_script(
     )
 
 
-def run_driver(scenario: str, spec: dict, tmp_path: Path, timeout: float = 300) -> dict:
-    """Run gwdriver.py SCENARIO in a fresh interpreter; fail (not crash) on a signal or exit != 0."""
+def run_json_script(script: Path, args: list[str], cwd: Path, timeout: float, what: str) -> dict:
+    """Run `python SCRIPT ARGS` in a fresh interpreter with the project on its path; return the
+    JSON of its last line; fail (not crash) on a signal or exit != 0."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     result = subprocess.run(
-        [sys.executable, str(DRIVER), scenario, json.dumps(spec)],
+        [sys.executable, str(script), *args],
         capture_output=True,
         text=True,
         timeout=timeout,
         env=env,
-        cwd=tmp_path,
+        cwd=cwd,
     )
     assert result.returncode == 0, (
-        f"{scenario} died with exit code {result.returncode}\n"
+        f"{what} died with exit code {result.returncode}\n"
         f"stdout:\n{result.stdout[-4000:]}\nstderr:\n{result.stderr[-4000:]}"
     )
     return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def run_driver(scenario: str, spec: dict, tmp_path: Path, timeout: float = 300) -> dict:
+    """Run gwdriver.py SCENARIO in a fresh interpreter; fail (not crash) on a signal or exit != 0."""
+    return run_json_script(DRIVER, [scenario, json.dumps(spec)], tmp_path, timeout, scenario)
