@@ -43,8 +43,10 @@ SLAVE_SOURCE = textwrap.dedent(
     f'''
     """Probe model for the gateway tests."""
 
-    from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
     from pythonfmu.enums import Fmi2Status
+
+    # gwprobes.DECLARE
 
 
     class {MODEL_IDENTIFIER}(Fmi2Slave):
@@ -57,22 +59,9 @@ SLAVE_SOURCE = textwrap.dedent(
             self.steps = 0
             self.mode = 0
             self.register_variable(Real("u", causality=Fmi2Causality.input))
-            self.register_variable(
-                Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
-            )
-            self.register_variable(
-                Integer(
-                    "steps",
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    initial=Fmi2Initial.exact,
-                )
-            )
-            self.register_variable(
-                Integer(
-                    "mode", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable
-                )
-            )
+            self.register_variable(output(Real, "y"))
+            self.register_variable(output(Integer, "steps", variability=Fmi2Variability.discrete))
+            self.register_variable(tunable(Integer, "mode"))
 
         def exit_initialization_mode(self):
             self.log("probe: exit_initialization_mode")

@@ -16,12 +16,40 @@ import sys
 import textwrap
 from pathlib import Path
 
+#: A line of a probe's source that build_pythonfmu replaces with DECLARE.
+DECLARE_HERE = "# gwprobes.DECLARE\n"
+#: The kinds of variable the probes declare.
+DECLARE = textwrap.dedent(
+    """
+    from pythonfmu import Fmi2Causality, Fmi2Variability, String
+    from pythonfmu.enums import Fmi2Initial
+
+
+    def output(kind, name, **kwargs):
+        \"\"\"An output, exact at initialisation unless told otherwise.\"\"\"
+        kwargs.setdefault("initial", Fmi2Initial.exact)
+        return kind(name, causality=Fmi2Causality.output, **kwargs)
+
+
+    def tunable(kind, name):
+        \"\"\"A tunable parameter.\"\"\"
+        return kind(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable)
+
+
+    def reported(name, **kwargs):
+        \"\"\"A String output the probe computes when asked: what it reports about itself.\"\"\"
+        discrete = Fmi2Variability.discrete
+        return output(String, name, variability=discrete, initial=Fmi2Initial.calculated, **kwargs)
+    """
+)
+
 FULL_SOURCE = textwrap.dedent(
     '''
     """Every variable type, derivatives, and misbehaviour on request."""
 
     from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
-    from pythonfmu.enums import Fmi2Initial
+
+    # gwprobes.DECLARE
 
 
     class GwFull(Fmi2Slave):
@@ -37,27 +65,15 @@ FULL_SOURCE = textwrap.dedent(
             self.label = "start"
             self.rates = []
             self.register_variable(Real("u", causality=Fmi2Causality.input))
-            self.register_variable(
-                Real("y", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
-            )
+            self.register_variable(output(Real, "y"))
             for name in ("k", "mode"):
-                self.register_variable(
-                    Integer(
-                        name,
-                        causality=Fmi2Causality.parameter,
-                        variability=Fmi2Variability.tunable,
-                    )
-                )
+                self.register_variable(tunable(Integer, name))
             self.register_variable(
                 Boolean(
                     "flag", causality=Fmi2Causality.input, variability=Fmi2Variability.discrete
                 )
             )
-            self.register_variable(
-                String(
-                    "label", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable
-                )
-            )
+            self.register_variable(tunable(String, "label"))
 
         def do_step(self, current_time, step_size):
             if self.mode == 2:
@@ -80,8 +96,10 @@ FAST_SOURCE = textwrap.dedent(
     """The fast paths: get_real_into / set_real_from on memoryviews of the host's arrays."""
 
     import numpy as np
-    from pythonfmu import Fmi2Causality, Fmi2Slave, Real, String
-    from pythonfmu.enums import Fmi2Initial, Fmi2Variability
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+    from pythonfmu.enums import Fmi2Initial
+
+    # gwprobes.DECLARE
 
 
     class GwFast(Fmi2Slave):
@@ -97,21 +115,14 @@ FAST_SOURCE = textwrap.dedent(
                 )
             for i in range(3):
                 self.register_variable(
-                    Real(
+                    output(
+                        Real,
                         f"y{i}",
-                        causality=Fmi2Causality.output,
                         initial=Fmi2Initial.calculated,
                         getter=lambda i=i: self.values[3 + i],
                     )
                 )
-            self.register_variable(
-                String(
-                    "seen",
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    initial=Fmi2Initial.calculated,
-                )
-            )
+            self.register_variable(reported("seen"))
             self.kept = None
 
         def _describe(self, name, view):
@@ -152,8 +163,9 @@ INFO_SOURCE = textwrap.dedent(
     except ImportError:
         pass
 
-    from pythonfmu import Fmi2Causality, Fmi2Slave, Real, String
-    from pythonfmu.enums import Fmi2Initial, Fmi2Variability
+    from pythonfmu import Fmi2Slave, Real
+
+    # gwprobes.DECLARE
 
 
     def _libpythons():
@@ -169,18 +181,8 @@ INFO_SOURCE = textwrap.dedent(
         def __init__(self, **kwargs):
             super().__init__(**kwargs)
             self.t = 0.0
-            self.register_variable(
-                Real("t", causality=Fmi2Causality.output, initial=Fmi2Initial.exact)
-            )
-            self.register_variable(
-                String(
-                    "pyinfo",
-                    causality=Fmi2Causality.output,
-                    variability=Fmi2Variability.discrete,
-                    initial=Fmi2Initial.calculated,
-                    getter=self._info,
-                )
-            )
+            self.register_variable(output(Real, "t"))
+            self.register_variable(reported("pyinfo", getter=self._info))
 
         def _info(self):
             try:
@@ -216,12 +218,13 @@ PROBES = {
 
 
 def build_pythonfmu(source: str, module: str, src: Path, dest: Path, **options) -> Path:
-    """Write `source` as src/MODULE.py and build it with pythonfmu into the FMU `dest`."""
+    """Write `source` as src/MODULE.py, DECLARE in place of its line DECLARE_HERE if it has one,
+    and build it with pythonfmu into the FMU `dest`."""
     from pythonfmu.builder import FmuBuilder
 
     src.mkdir(parents=True, exist_ok=True)
     script = src / f"{module}.py"
-    script.write_text(source)
+    script.write_text(source.replace(DECLARE_HERE, DECLARE, 1))
     try:
         fmu = FmuBuilder.build_FMU(script, dest=dest, **options)
     finally:
