@@ -13,6 +13,22 @@ import numpy as np
 #: The project's folder, and the paper's scenario file.
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
+#: The paper scenario's cases, in the file's order.
+PAPER_CASES = (
+    "uncontrolled",
+    "fixed",
+    "mobile",
+    "mobile_as_printed",
+    "corollary1",
+    "mobile_tau_varying",
+)
+
+
+def paper_until(stop_time: float) -> str:
+    """The paper's scenario text, ending at stop_time instead of 20."""
+    text = PAPER.read_text()
+    assert "stop_time = 20.0" in text, "the paper scenario no longer ends at 20"
+    return text.replace("stop_time = 20.0", f"stop_time = {stop_time}")
 
 
 def observed_order(errors: list[float], ratio: float = 2.0) -> list[float]:
@@ -60,3 +76,8 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         text=True,
         timeout=600,
     )
+
+
+def run_direct(scenario: Path, *options: str, cwd: Path) -> subprocess.CompletedProcess:
+    """`dps-cosim run SCENARIO --engine direct OPTIONS` in cwd (see cli)."""
+    return cli("run", str(scenario), "--engine", "direct", *options, cwd=cwd)

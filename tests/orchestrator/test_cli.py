@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from fmpy.util import read_csv
-from helpers import ROOT, cli
+from helpers import PAPER_CASES, ROOT, cli, paper_until, run_direct
 
 from orchestrator.run.coupling import Coupling, layouts_for
 from orchestrator.run.direct import direct_slave
@@ -14,13 +14,8 @@ from orchestrator.run.observers import ProgressBar
 
 
 def test_run_writes_results_summary_and_figures(tmp_path, paper_fmus):
-    text = (
-        (ROOT / "scenarios" / "paper.toml")
-        .read_text()
-        .replace("stop_time = 20.0", "stop_time = 2.0")
-    )
     scenario = tmp_path / "short.toml"
-    scenario.write_text(text)
+    scenario.write_text(paper_until(2.0))
     out = tmp_path / "out"
     res = cli(
         "run",
@@ -32,14 +27,7 @@ def test_run_writes_results_summary_and_figures(tmp_path, paper_fmus):
         cwd=tmp_path,
     )
     assert res.returncode == 0, res.stdout + res.stderr
-    for case in (
-        "uncontrolled",
-        "fixed",
-        "mobile",
-        "mobile_as_printed",
-        "corollary1",
-        "mobile_tau_varying",
-    ):
+    for case in PAPER_CASES:
         r = read_csv(out / case / "results.csv")
         assert r.dtype.names[0] == "time" and len(r) == 201  # one row per step, t = 0 included
         for col in ("w_norm", "theta[1]", "theta_dot[2]", "u[1]", "y[2]", "f[1]", "w_profile[101]"):
@@ -69,24 +57,10 @@ def test_run_refuses_a_bad_scenario_with_the_key(tmp_path):
 
 
 def test_direct_engine_runs_the_same_scenario(tmp_path):
-    text = (
-        (ROOT / "scenarios" / "paper.toml")
-        .read_text()
-        .replace("stop_time = 20.0", "stop_time = 0.5")
-    )
     scenario = tmp_path / "short.toml"
-    scenario.write_text(text)
-    res = cli(
-        "run",
-        str(scenario),
-        "--case",
-        "mobile",
-        "--engine",
-        "direct",
-        "--no-figures",
-        "--out",
-        str(tmp_path / "o"),
-        cwd=tmp_path,
+    scenario.write_text(paper_until(0.5))
+    res = run_direct(
+        scenario, "--case", "mobile", "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path
     )
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["engine"] == "direct"

@@ -11,11 +11,11 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from helpers import PAPER, ROOT, cli
+from helpers import PAPER, ROOT, cli, paper_until, run_direct
 
 from orchestrator.files import TMP_MARK, atomic_path, remove_stale
 
-SHORT = PAPER.read_text().replace("stop_time = 20.0", "stop_time = 0.05")
+SHORT = paper_until(0.05)
 
 
 def scenario(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
@@ -52,15 +52,7 @@ def test_names_that_are_not_one_safe_path_component_are_refused(tmp_path, text):
     work.mkdir(parents=True)
     path = scenario(work, "[master]\nstop_time = 0.05\n" + text)
     before = tree(tmp_path)
-    res = cli(
-        "run",
-        str(path),
-        "--engine",
-        "direct",
-        "--out",
-        str(work / "out"),
-        cwd=work,
-    )
+    res = run_direct(path, "--out", str(work / "out"), cwd=work)
     refused(res, "is refused: a name is 1 to 100 letters, digits")
     assert tree(tmp_path) - before == set()
     assert not Path("/tmp/ESCAPED_ABS").exists()
@@ -93,15 +85,7 @@ def test_a_sweep_name_that_escapes_is_refused(tmp_path):
 )
 def test_a_run_past_the_limits_is_refused_naming_the_limit_and_its_option(tmp_path, extra, phrases):
     text = f"[master]\nstop_time = 1.0\nstep = 0.01\n[cases.a]\n{extra}\n"
-    res = cli(
-        "run",
-        str(scenario(tmp_path, text)),
-        "--engine",
-        "direct",
-        "--out",
-        str(tmp_path / "o"),
-        cwd=tmp_path,
-    )
+    res = run_direct(scenario(tmp_path, text), "--out", str(tmp_path / "o"), cwd=tmp_path)
     refused(res, *phrases)
 
 
@@ -109,30 +93,11 @@ def test_a_limit_raised_on_purpose_still_works(tmp_path):
     text = "[master]\nstop_time = 0.1\nstep = 0.01\n[cases.a]\n"
     path = scenario(tmp_path, text)
     refused(
-        cli(
-            "run",
-            str(path),
-            "--engine",
-            "direct",
-            "--max-steps",
-            "5",
-            "--out",
-            str(tmp_path / "o"),
-            cwd=tmp_path,
-        ),
+        run_direct(path, "--max-steps", "5", "--out", str(tmp_path / "o"), cwd=tmp_path),
         "more than the limit 5",
     )
-    res = cli(
-        "run",
-        str(path),
-        "--engine",
-        "direct",
-        "--max-steps",
-        "10",
-        "--no-figures",
-        "--out",
-        str(tmp_path / "o"),
-        cwd=tmp_path,
+    res = run_direct(
+        path, "--max-steps", "10", "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path
     )
     assert res.returncode == 0, res.stderr
 
@@ -150,15 +115,7 @@ def test_a_limit_raised_on_purpose_still_works(tmp_path):
 def test_bad_bytes_deep_nesting_huge_numbers_and_empty_files_are_one_line_errors(
     tmp_path, content, phrase
 ):
-    res = cli(
-        "run",
-        str(scenario(tmp_path, content)),
-        "--engine",
-        "direct",
-        "--out",
-        str(tmp_path / "o"),
-        cwd=tmp_path,
-    )
+    res = run_direct(scenario(tmp_path, content), "--out", str(tmp_path / "o"), cwd=tmp_path)
     refused(res, phrase)
     assert len(res.stderr.strip().splitlines()) <= 3, res.stderr  # one message, wrapped at most
 
@@ -206,13 +163,7 @@ def test_an_fmu_archive_with_an_absolute_or_link_member_is_refused(
 # -- 5. messages altered by Rich markup and emoji --------------------------------------------------------
 @pytest.mark.parametrize("law", ["fast:x:slow :thumbs_up:", "daemon:x:1", "[red]x[/red]"])
 def test_user_values_are_printed_as_they_are(tmp_path, law):
-    res = cli(
-        "run",
-        str(scenario(tmp_path, f'[cases.a]\nagents = {{ law = "{law}" }}\n')),
-        "--engine",
-        "direct",
-        cwd=tmp_path,
-    )
+    res = run_direct(scenario(tmp_path, f'[cases.a]\nagents = {{ law = "{law}" }}\n'), cwd=tmp_path)
     refused(res, f"unknown value {law!r}")
     assert "❌" not in res.stderr and "👍" not in res.stderr
 
@@ -220,13 +171,10 @@ def test_user_values_are_printed_as_they_are(tmp_path, law):
 # -- 6. coupled parameters that disagree ------------------------------------------------------------------
 def test_a_parameter_both_fmus_hold_must_agree(tmp_path):
     text = SHORT + "\n[cases.bad_l]\nagents = { l = 2.0 }\n"
-    res = cli(
-        "run",
-        str(scenario(tmp_path, text)),
+    res = run_direct(
+        scenario(tmp_path, text),
         "--case",
         "bad_l",
-        "--engine",
-        "direct",
         "--no-figures",
         "--out",
         str(tmp_path / "o"),
@@ -254,17 +202,8 @@ def test_results_get_the_umask_mode_not_0600(tmp_path):
     path = scenario(tmp_path, SHORT)
     old = os.umask(0o022)
     try:
-        res = cli(
-            "run",
-            str(path),
-            "--case",
-            "fixed",
-            "--engine",
-            "direct",
-            "--no-figures",
-            "--out",
-            str(tmp_path / "o"),
-            cwd=tmp_path,
+        res = run_direct(
+            path, "--case", "fixed", "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path
         )
     finally:
         os.umask(old)
@@ -301,15 +240,7 @@ def table_case(table: str) -> str:
 
 
 def test_a_table_outside_the_scenarios_folder_is_refused_unread(tmp_path):
-    res = cli(
-        "run",
-        str(scenario(tmp_path, table_case("/etc/passwd"))),
-        "--case",
-        "tab",
-        "--engine",
-        "direct",
-        cwd=tmp_path,
-    )
+    res = run_direct(scenario(tmp_path, table_case("/etc/passwd")), "--case", "tab", cwd=tmp_path)
     refused(res, "history_table", "is outside")
     assert "daemon:" not in res.stderr and "root:x:" not in res.stderr
 
@@ -319,15 +250,7 @@ def test_a_table_that_does_not_parse_is_named_with_line_and_column_never_its_con
     tmp_path, name
 ):
     (tmp_path / name).write_text(f"t, 0.0, 1.0\n{SECRET}\n")
-    res = cli(
-        "run",
-        str(scenario(tmp_path, table_case(name))),
-        "--case",
-        "tab",
-        "--engine",
-        "direct",
-        cwd=tmp_path,
-    )
+    res = run_direct(scenario(tmp_path, table_case(name)), "--case", "tab", cwd=tmp_path)
     refused(res, f"{name}: line 2, column 1: not a number")
     assert "the secret content" not in res.stderr and "daemon" not in res.stderr
 
@@ -339,10 +262,8 @@ def test_a_folder_named_with_tables_may_be_read_and_its_content_still_never_show
     work = tmp_path / "work"
     work.mkdir()
     path = scenario(work, table_case(str(outside / "bad.csv")))
-    refused(cli("run", str(path), "--case", "tab", "--engine", "direct", cwd=work), "outside")
-    res = cli(
-        "run", str(path), "--case", "tab", "--engine", "direct", "--tables", str(outside), cwd=work
-    )
+    refused(run_direct(path, "--case", "tab", cwd=work), "outside")
+    res = run_direct(path, "--case", "tab", "--tables", str(outside), cwd=work)
     refused(res, "bad.csv: line 1, column 2: not a number")
     assert "the secret content" not in res.stderr
 

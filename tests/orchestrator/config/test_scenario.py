@@ -6,7 +6,7 @@ import math
 from typing import TYPE_CHECKING
 
 import pytest
-from helpers import PAPER
+from helpers import PAPER, PAPER_CASES
 
 from orchestrator.config.scenario import ScenarioError, load_scenario
 
@@ -32,14 +32,7 @@ def write(tmp_path: Path, text: str) -> Path:
 
 def test_paper_scenario_has_the_cases_and_the_paper_values():
     sc = load_scenario(PAPER)
-    assert list(sc.cases) == [
-        "uncontrolled",
-        "fixed",
-        "mobile",
-        "mobile_as_printed",
-        "corollary1",
-        "mobile_tau_varying",
-    ]
+    assert list(sc.cases) == list(PAPER_CASES)
     laws = {n: c.agents["law"] for n, c in sc.cases.items()}
     assert laws == {
         "uncontrolled": "off",
