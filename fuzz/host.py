@@ -124,6 +124,24 @@ class Fmu:
         return self.variables[name]["start"]
 
 
+def _getter(kind: str) -> Callable[[Instance, list[int]], Call]:
+    """Instance.get_<kind>: fmi2Get<kind> of the value references."""
+
+    def get(self: Instance, vrs: list[int]) -> Call:
+        return self.call(f"fmi2Get{kind}", lambda: getattr(self.slave, f"get{kind}")(vrs))
+
+    return get
+
+
+def _setter(kind: str) -> Callable[[Instance, list[int], list[Any]], Call]:
+    """Instance.set_<kind>: fmi2Set<kind> of the value references to the values."""
+
+    def set_(self: Instance, vrs: list[int], values: list[Any]) -> Call:
+        return self.call(f"fmi2Set{kind}", lambda: getattr(self.slave, f"set{kind}")(vrs, values))
+
+    return set_
+
+
 class Instance:
     """One fmpy FMU2Slave (its own load of the library) and its log."""
 
@@ -231,29 +249,15 @@ class Instance:
     def reset(self) -> Call:
         return self.call("fmi2Reset", self.slave.reset)
 
-    def get_real(self, vrs: list[int]) -> Call:
-        return self.call("fmi2GetReal", lambda: self.slave.getReal(vrs))
-
-    def set_real(self, vrs: list[int], values: list[float]) -> Call:
-        return self.call("fmi2SetReal", lambda: self.slave.setReal(vrs, values))
-
-    def get_integer(self, vrs: list[int]) -> Call:
-        return self.call("fmi2GetInteger", lambda: self.slave.getInteger(vrs))
-
-    def set_integer(self, vrs: list[int], values: list[int]) -> Call:
-        return self.call("fmi2SetInteger", lambda: self.slave.setInteger(vrs, values))
-
-    def get_boolean(self, vrs: list[int]) -> Call:
-        return self.call("fmi2GetBoolean", lambda: self.slave.getBoolean(vrs))
-
-    def set_boolean(self, vrs: list[int], values: list[bool]) -> Call:
-        return self.call("fmi2SetBoolean", lambda: self.slave.setBoolean(vrs, values))
-
-    def get_string(self, vrs: list[int]) -> Call:
-        return self.call("fmi2GetString", lambda: self.slave.getString(vrs))
-
-    def set_string(self, vrs: list[int], values: list[str]) -> Call:
-        return self.call("fmi2SetString", lambda: self.slave.setString(vrs, values))
+    # fmi2Get<Type> and fmi2Set<Type> for each type, through fmpy's getReal, setReal, ….
+    get_real = _getter("Real")
+    set_real = _setter("Real")
+    get_integer = _getter("Integer")
+    set_integer = _setter("Integer")
+    get_boolean = _getter("Boolean")
+    set_boolean = _setter("Boolean")
+    get_string = _getter("String")
+    set_string = _setter("String")
 
     def set_derivatives(self, vrs: list[int], orders: list[int], values: list[float]) -> Call:
         return self.call(

@@ -80,7 +80,11 @@
 #ifndef DPS_BRIDGE_H
 #define DPS_BRIDGE_H
 
+#include <stdarg.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 
 #include "fmi2Functions.h"
 
@@ -170,5 +174,26 @@ typedef struct {
 } DpsBridgeApi;
 
 typedef const DpsBridgeApi *DpsBridgeApiFn(void);
+
+/* "<who>: <what>: <formatted>" (or "<who>: <formatted>" when what is NULL) in a buffer sized
+ * to fit, which the caller frees; NULL when it cannot be made. Both libraries' loggers use it:
+ * names, tracebacks and the lists of what was tried have no fixed bound. */
+static inline char *dps_vformat(const char *who, const char *what, const char *fmt, va_list args)
+{
+    size_t head = strlen(who) + 2 + (what != NULL ? strlen(what) + 2 : 0);
+    va_list copy;
+    int length;
+    char *message;
+    va_copy(copy, args);
+    length = vsnprintf(NULL, 0, fmt, copy);
+    va_end(copy);
+    message = length >= 0 ? malloc(head + (size_t)length + 1) : NULL;
+    if (message == NULL) {
+        return NULL;
+    }
+    snprintf(message, head + 1, what != NULL ? "%s: %s: " : "%s: ", who, what);
+    vsnprintf(message + head, (size_t)length + 1, fmt, args);
+    return message;
+}
 
 #endif /* DPS_BRIDGE_H */

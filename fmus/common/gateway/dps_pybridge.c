@@ -122,22 +122,15 @@ __attribute__((format(printf, 4, 5))) static void br_log(DpsSlave *s, fmi2Status
                                                           const char *fmt, ...)
 {
     /* Sized to fit: a message may carry a traceback of any length. */
-    size_t prefix = strlen(s->name) + strlen(call) + 4;
     va_list args;
-    int length;
     char *message;
     va_start(args, fmt);
-    length = vsnprintf(NULL, 0, fmt, args);
+    message = dps_vformat(s->name, call, fmt, args);
     va_end(args);
-    message = length >= 0 ? malloc(prefix + (size_t)length + 1) : NULL;
     if (message == NULL) {
         s->log(s->logContext, status, NULL, "(a message could not be formatted: out of memory)");
         return;
     }
-    snprintf(message, prefix + 1, "%s: %s: ", s->name, call);
-    va_start(args, fmt);
-    vsnprintf(message + strlen(message), (size_t)length + 1, fmt, args);
-    va_end(args);
     s->log(s->logContext, status, NULL, message);
     free(message);
 }

@@ -314,22 +314,15 @@ __attribute__((format(printf, 3, 4))) static void gw_log(GatewayInstance *gw, fm
                                                           const char *fmt, ...)
 {
     /* Sized to fit: the instance name and the list of what was tried have no fixed bound. */
-    size_t prefix = strlen(gw->instanceName) + 2;
     va_list args;
-    int length;
     char *message;
     va_start(args, fmt);
-    length = vsnprintf(NULL, 0, fmt, args);
+    message = dps_vformat(gw->instanceName, NULL, fmt, args);
     va_end(args);
-    message = length >= 0 ? malloc(prefix + (size_t)length + 1) : NULL;
     if (message == NULL) {
         gw_emit(gw, status, NULL, "(a message could not be formatted: out of memory)");
         return;
     }
-    snprintf(message, prefix + 1, "%s: ", gw->instanceName);
-    va_start(args, fmt);
-    vsnprintf(message + prefix, (size_t)length + 1, fmt, args);
-    va_end(args);
     gw_emit(gw, status, NULL, message);
     free(message);
 }
