@@ -481,9 +481,19 @@ def _seq_setup(T: Trial, inst: Instance, sh: Shadow) -> None:
         sh.start = sh.last = start
 
 
-def _seq_enter(T: Trial, inst: Instance, sh: Shadow) -> None:
-    if sh.judge(T, inst.enter()):
-        sh.state = "InitializationMode"
+def _moves_to(call: str, state: str) -> Callable[[Trial, Instance, Shadow], None]:
+    """The sequence step that makes the call (an Instance method without arguments); the
+    shadow state machine follows to `state` when it succeeds."""
+
+    def op(T: Trial, inst: Instance, sh: Shadow) -> None:
+        if sh.judge(T, getattr(inst, call)()):
+            sh.state = state
+
+    return op
+
+
+_seq_enter = _moves_to("enter", "InitializationMode")
+_seq_terminate = _moves_to("terminate", "Terminated")
 
 
 def _seq_exit(T: Trial, inst: Instance, sh: Shadow) -> None:
@@ -505,11 +515,6 @@ def _seq_outputs(T: Trial, inst: Instance, sh: Shadow) -> None:
     call = inst.get_real(inst.fmu.output_vrs)
     if sh.judge(T, call):
         T.verdict.finite(call, [o["name"] for o in inst.fmu.outputs])
-
-
-def _seq_terminate(T: Trial, inst: Instance, sh: Shadow) -> None:
-    if sh.judge(T, inst.terminate()):
-        sh.state = "Terminated"
 
 
 def _seq_reset(T: Trial, inst: Instance, sh: Shadow) -> None:
@@ -670,6 +675,20 @@ def _dead(T: Trial, call: Call, what: str) -> None:
         )
 
 
+def _calls_on(inst: Instance, c: c_void_p, t: float, value: float) -> list[Callable[[], Call]]:
+    """Calls through inst's library on the handle c (not a live instance there): a step from
+    t, a get and a set (to value) of an output, reset, terminate and setup."""
+    vrs = (c_uint * 1)(inst.fmu.output_vrs[0])
+    return [
+        lambda: inst.raw("DoStep", c, t, 0.01, 1),
+        lambda: inst.raw("GetReal", c, vrs, 1, (c_double * 1)()),
+        lambda: inst.raw("SetReal", c, vrs, 1, (c_double * 1)(value)),
+        lambda: inst.raw("Reset", c),
+        lambda: inst.raw("Terminate", c),
+        lambda: inst.raw("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
+    ]
+
+
 def _after_free(T: Trial, inst: Instance) -> None:
     """fmi2FreeInstance, then calls on the freed pointer and a second fmi2FreeInstance; at
     times with a new instance made in between (malloc may give it the freed memory)."""
@@ -680,17 +699,11 @@ def _after_free(T: Trial, inst: Instance) -> None:
     if T.rng.random() < 0.5:
         fresh = T.new(name="successor")
         T.ok(fresh.instantiate())
-    vrs = (c_uint * 1)(inst.fmu.output_vrs[0])
     state = c_void_p()
     calls = [
-        lambda: inst.raw("DoStep", c, inst.time, 0.01, 1),
-        lambda: inst.raw("GetReal", c, vrs, 1, (c_double * 1)()),
-        lambda: inst.raw("SetReal", c, vrs, 1, (c_double * 1)(1.0)),
-        lambda: inst.raw("Reset", c),
-        lambda: inst.raw("Terminate", c),
+        *_calls_on(inst, c, inst.time, 1.0),
         lambda: inst.raw("GetFMUstate", c, byref(state)),
         lambda: inst.raw("SetFMUstate", c, c_void_p(0x1000)),
-        lambda: inst.raw("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
         lambda: inst.raw("SetDebugLogging", c, 1, 0, None),
     ]
     for make in T.rng.sample(calls, T.rng.randint(1, len(calls))):
@@ -928,14 +941,8 @@ def _m_foreign_instance(T: Trial, inst: Instance) -> None:
     T.run(other, T.plan(1, other.fmu))
     before = T.snapshot(other)
     c = c_void_p(other.component)
-    vrs = (c_uint * 1)(inst.fmu.output_vrs[0])
     calls = [
-        lambda: inst.raw("DoStep", c, other.time, 0.01, 1),
-        lambda: inst.raw("GetReal", c, vrs, 1, (c_double * 1)()),
-        lambda: inst.raw("SetReal", c, vrs, 1, (c_double * 1)(1e300)),
-        lambda: inst.raw("Reset", c),
-        lambda: inst.raw("Terminate", c),
-        lambda: inst.raw("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0),
+        *_calls_on(inst, c, other.time, 1e300),
         lambda: inst.raw("GetFMUstate", c, byref(c_void_p())),
     ]
     for make in T.rng.sample(calls, T.rng.randint(1, len(calls))):
