@@ -205,7 +205,9 @@ def test_eps_and_n_mismatch_are_refused_before_stepping(scenario, paper_fmus, tm
 
 def test_a_failing_case_does_not_stop_the_others(scenario, paper_fmus, tmp_path):
     text = PAPER.read_text().replace("stop_time = 20.0", "stop_time = 0.5") + (
-        '\n[cases.broken]\ndescription = "eps mismatch"\nagents = { law = "fixed", eps = 0.05 }\n'
+        # loads, then fails at its first step: two internal steps against a limit of one
+        '\n[cases.broken]\ndescription = "work limit"\n'
+        "plant = { max_internal_steps = 1, dt_max = 0.005 }\n"
     )
     p = tmp_path / "s.toml"
     p.write_text(text)
