@@ -90,15 +90,22 @@ def test_a_run_past_the_limits_is_refused_naming_the_limit_and_its_option(tmp_pa
     refused(res, *phrases)
 
 
-def test_a_limit_raised_on_purpose_still_works(tmp_path):
-    text = "[master]\nstop_time = 0.1\nstep = 0.01\n[cases.a]\n"
+@pytest.mark.parametrize(
+    ("extra", "option", "low", "enough", "phrase"),
+    [
+        ("", "--max-steps", "5", "10", "more than the limit 5"),  # 10 steps
+        # 100 internal steps of the plant
+        ("plant = { dt_max = 0.001 }", "--max-internal-steps", "50", "100", "the limit 50"),
+        # a history of 3.1 MiB
+        ("plant = { n_cells = 2000 }", "--max-memory", "2", "4", "the limit 2 MiB"),
+    ],
+)
+def test_a_limit_raised_on_purpose_still_works(tmp_path, extra, option, low, enough, phrase):
+    text = f"[master]\nstop_time = 0.1\nstep = 0.01\n[cases.a]\n{extra}\n"
     path = scenario(tmp_path, text)
-    refused(
-        run_direct(path, "--max-steps", "5", "--out", str(tmp_path / "o"), cwd=tmp_path),
-        "more than the limit 5",
-    )
+    refused(run_direct(path, option, low, "--out", str(tmp_path / "o"), cwd=tmp_path), phrase)
     res = run_direct(
-        path, "--max-steps", "10", "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path
+        path, option, enough, "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path
     )
     assert res.returncode == 0, res.stderr
 
