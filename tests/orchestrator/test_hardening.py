@@ -364,6 +364,26 @@ def test_a_table_that_does_not_parse_is_named_with_line_and_column_never_its_con
     assert "the secret content" not in res.stderr and "daemon" not in res.stderr
 
 
+def test_a_sweep_over_a_table_that_does_not_parse_never_shows_its_content(tmp_path):
+    """The issue's sweep case: a table named manifest.csv (as a sweep's own output is), read
+    for each sample; the console and the sweep's manifest name the line, never the content."""
+    (tmp_path / "manifest.csv").write_text(f"t, 0.0, 1.0\n{SECRET}\n")
+    scenario(tmp_path, SHORT, "paper.toml")
+    path = tmp_path / "w.toml"
+    path.write_text(
+        '[sweep]\nscenario = "paper.toml"\ncase = "mobile"\n'
+        '[overrides]\n"plant.history" = "table"\n"plant.history_table" = "manifest.csv"\n'
+        '[parameters]\n"agents.p" = [1.0, 2.0]\n'
+    )
+    out = tmp_path / "o"
+    res = cli("sweep", str(path), "--out", str(out), "--workers", "1", cwd=tmp_path)
+    shown = res.stdout + res.stderr
+    assert "manifest.csv: line 2, column 1: not a number" in " ".join(shown.split()), shown
+    written = "".join(p.read_text(errors="replace") for p in out.rglob("*") if p.is_file())
+    for text in (shown, written):
+        assert "the secret content" not in text and "daemon" not in text
+
+
 def test_a_folder_named_with_tables_may_be_read_and_its_content_still_never_shown(tmp_path):
     outside = tmp_path / "elsewhere"
     outside.mkdir()
