@@ -103,7 +103,8 @@ def build_key(model: str, options: BuildOptions) -> str:
 
 def _environment_files(stage: Path) -> list[Path]:
     """resources/dps_environment.json (this environment's site directories, for sys.path) and
-    resources/requirements.txt (numpy and scipy, for `pythonfmu deploy` on another machine).
+    resources/requirements.txt (numpy, the one package the runtime imports, for `pythonfmu deploy`
+    on another machine).
     resources/dps_python.txt (which Python the runtime uses) is written by install_gateway."""
     from orchestrator.fmu.gateway import libpython_path
 
@@ -124,10 +125,9 @@ def _environment_files(stage: Path) -> list[Path]:
     )
     # `pythonfmu deploy` installs resources/requirements.txt into the Python it runs in.
     import numpy
-    import scipy
 
     req = stage / "requirements.txt"
-    req.write_text(f"numpy=={numpy.__version__}\nscipy=={scipy.__version__}\n", encoding="utf-8")
+    req.write_text(f"numpy=={numpy.__version__}\n", encoding="utf-8")
     return [env, req]
 
 
