@@ -16,6 +16,7 @@ c = (2/N)·V w ("analysis"), each O(N log N) with numpy's real FFT of the odd ex
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -74,6 +75,7 @@ def _prime_factors(n: int) -> list[int]:
     return [*out, n] if n > 1 else out
 
 
+@functools.lru_cache(maxsize=64)  # asked once per step, of the same few sizes
 def step_weight(n_cells: int) -> tuple[float, int]:
     """(w, p): what one internal step of n_cells cells costs, in steps of as many cells at a
     fast transform length, and the largest prime factor p of that length L = 2·n_cells.
