@@ -226,10 +226,7 @@ class StepController:
                     raise CoSimError(
                         "master", "step control", 3, ["too many attempts: the steps do not settle"]
                     )
-                for man in execution.manipulators:
-                    man.before_step(execution, t)
-                execution.h = h
-                execution.algorithm.step(execution, t, h)
+                execution.attempt(t, h)
                 v_new = self.values(execution)
                 # The linear extrapolation of the last two step ends (the first step: held).
                 slope = 0.0 if v_before is None else (v_now - v_before) / h_last
@@ -251,13 +248,9 @@ class StepController:
                 t, h = t0 + k * tick, n * tick
             self._free(execution, point)
             k += n
-            execution.h_previous = h
             self.stats.accept(t, h)
             v_before, v_now, h_last = v_now, v_new, h
-            execution.now = t0 + k * tick
-            execution.steps_done = self.stats.accepted
-            for obs in execution.observers:
-                obs.stepped(execution, self.stats.accepted)
+            execution.accept(self.stats.accepted, t0 + k * tick, h)
             # PI control of the next step, from the error the wanted step would have made
             # (the step taken may be shorter: rounded down to the ladder, or cut at the end).
             e = max(err * (wanted / n) ** ORDER, 1e-10)

@@ -238,6 +238,21 @@ class Execution:
         # Leaving initialisation may rebuild a core: exchange once more at t0.
         self.exchange()
 
+    def attempt(self, t: float, h: float) -> None:
+        """One step of the algorithm from t over h, after the manipulators' changes."""
+        for man in self.manipulators:
+            man.before_step(self, t)
+        self.h = h
+        self.algorithm.step(self, t, h)
+
+    def accept(self, count: int, now: float, h: float) -> None:
+        """The step of h that ended at `now` stands (the count-th): the observers see it."""
+        self.steps_done = count
+        self.now = now
+        self.h_previous = h
+        for obs in self.observers:
+            obs.stepped(self, count)
+
     def run(self) -> CoSimError | None:
         """Initialise and step; on a CoSimError stop there and return it (observers keep data)."""
         t0 = time.perf_counter()
@@ -249,16 +264,9 @@ class Execution:
             if self.control is not None:
                 self.control.run(self)
             else:
-                h = self.step_size
                 for k in range(self.n_steps):
-                    t = self.time(k)
-                    for man in self.manipulators:
-                        man.before_step(self, t)
-                    self.algorithm.step(self, t, h)
-                    self.steps_done = k + 1
-                    self.now = self.time(k + 1)
-                    for obs in self.observers:
-                        obs.stepped(self, k + 1)
+                    self.attempt(self.time(k), self.step_size)
+                    self.accept(k + 1, self.time(k + 1), self.step_size)
         except CoSimError as exc:
             error = exc
         self.wall_seconds = time.perf_counter() - t0
