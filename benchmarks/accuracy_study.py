@@ -59,10 +59,13 @@ def sample(case, engine: str, fmus) -> tuple[np.ndarray, float]:
     )
     if not run.ok:
         raise RuntimeError(f"{case.name}: {run.error}")
-    cols = ["w_norm"] + [f"theta[{i + 1}]" for i in range(case.master.n_agents)]
-    return np.array([[value_at(run.result, c, t) for t in TIMES] for c in cols]), (
-        time.perf_counter() - t0
-    )
+    return values_at_times(run), time.perf_counter() - t0
+
+
+def values_at_times(run) -> np.ndarray:
+    """Rows ‖w‖, θ1, …, θn; columns the times TIMES, of a finished run."""
+    cols = ["w_norm"] + [f"theta[{i + 1}]" for i in range(run.case.master.n_agents)]
+    return np.array([[value_at(run.result, c, t) for t in TIMES] for c in cols])
 
 
 def richardson(v: list[np.ndarray], formal: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -32,13 +32,13 @@ from pathlib import Path
 
 import numpy as np
 from accuracy_study import (
-    TIMES,
     TOL_THETA,
     TOL_W,
     Ladders,
     errors,
     richardson,
     sample,
+    values_at_times,
     with_resolution,
 )
 
@@ -60,10 +60,7 @@ def run_point(case, fmus) -> dict:
     wall = time.perf_counter() - t0
     if not run.ok:
         raise SystemExit(f"{case.name}: {run.error}")
-    from orchestrator.run.runner import value_at
-
-    cols = ["w_norm"] + [f"theta[{i + 1}]" for i in range(case.master.n_agents)]
-    values = np.array([[value_at(run.result, c, t) for t in TIMES] for c in cols])
+    values = values_at_times(run)
     steps, rejected = run.steps.accepted + run.steps.rejected, run.steps.rejected
     return {"values": values, "steps": steps, "rejected": rejected, "wall": wall}
 
