@@ -31,6 +31,7 @@ from orchestrator.fmu.build import (
     BuildOptions,
     FmuReport,
     build_fmu_report,
+    fmu_folder,
     fmu_report,
 )
 from orchestrator.fmu.slave import LogRecord
@@ -112,13 +113,6 @@ def with_limits(command: Callable[..., None]) -> Callable[..., None]:
     return wrapper
 
 
-def _build(
-    agents: int, profile_points: int, out: Path, force: bool, standalone: bool = False
-) -> dict[str, FmuReport]:
-    options = BuildOptions(n_agents=agents, profile_points=profile_points, standalone=standalone)
-    return {m: build_fmu_report(m, options, out, force=force) for m in MODELS}
-
-
 def _mib(n: int) -> str:
     return f"{n / 2**20:.1f} MiB"
 
@@ -149,13 +143,16 @@ def _sink(verbose: bool):
 
 def summary_table(summary: dict) -> Table:
     """A terminal-width table of the summary: ‖w(t)‖ at the report times, ratios, wall time."""
+    from orchestrator.report.summary import report_columns
+
+    times, ref = report_columns(summary)
     table = Table(title=f"scenario {summary['scenario']} ({summary['engine']} engine)")
     table.add_column("case")
     table.add_column("status")
-    for t in ("0", "5", "10", "15", "20"):
+    for t in times:
         table.add_column(f"‖w({t})‖", justify="right")
-    table.add_column("∫‖w‖²/fixed", justify="right")
-    table.add_column("∫|u|²/fixed", justify="right")
+    table.add_column(f"∫‖w‖²/{ref}", justify="right")
+    table.add_column(f"∫|u|²/{ref}", justify="right")
     table.add_column("wall s", justify="right")
 
     def f(x, spec=".4f"):
@@ -167,7 +164,7 @@ def summary_table(summary: dict) -> Table:
         table.add_row(
             name,
             status,
-            *(f(c["w_norm_at"].get(t)) for t in ("0", "5", "10", "15", "20")),
+            *(f(c["w_norm_at"].get(t)) for t in times),
             f(r.get("int_w2"), ".3f"),
             f(r.get("int_u2"), ".3f"),
             f"{c['wall_seconds']:.1f}",
@@ -182,7 +179,8 @@ def build(
     out: Path | None = typer.Option(
         None,
         "--out",
-        help=f"output folder (default {DEFAULT_FMUS}, standalone ones in its {STANDALONE_FOLDER}/)",
+        help=f"output folder (default {DEFAULT_FMUS}; other sizes in its n<n>_K<K>/, standalone ones "
+        f"in {STANDALONE_FOLDER}/ there)",
     ),
     force: bool = typer.Option(False, "--force", help="rebuild even if nothing changed"),
     standalone: bool = typer.Option(
@@ -194,8 +192,11 @@ def build(
 ) -> None:
     """Build both FMUs (skipped when the sources and options are unchanged); print each one's
     size and build time."""
-    folder = out or (DEFAULT_FMUS / STANDALONE_FOLDER if standalone else DEFAULT_FMUS)
-    for model, report in _build(agents, profile_points, folder, force, standalone).items():
+    options = BuildOptions(n_agents=agents, profile_points=profile_points, standalone=standalone)
+    # Where `run` looks for FMUs of these sizes (fmus_for): other sizes never replace the defaults.
+    folder = out or fmu_folder(DEFAULT_FMUS, options)
+    for model in MODELS:
+        report = build_fmu_report(model, options, folder, force=force)
         console.print(f"{model}: {escape(describe_fmu(report))}", highlight=False)
 
 

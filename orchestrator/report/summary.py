@@ -227,11 +227,16 @@ def _fmt(x: float | None, spec: str = ".4f") -> str:
     return "–" if x is None else format(x, spec)
 
 
+def report_columns(summary: dict[str, Any]) -> tuple[list[str], str]:
+    """(the report times as the summary keys them, the reference case's name): what the
+    summary's tables head their columns with."""
+    first: dict[str, Any] = next(iter(summary["cases"].values()), {})
+    return list(first.get("w_norm_at", {})), summary["claims"].get("reference") or "reference"
+
+
 def summary_markdown(summary: dict[str, Any]) -> str:
     """The summary as a Markdown table plus the verdict."""
-    first: dict[str, Any] = next(iter(summary["cases"].values()), {})
-    times = list(first.get("w_norm_at", {}))
-    ref = summary["claims"].get("reference") or "reference"
+    times, ref = report_columns(summary)
     head = (
         "| case | law | status | "
         + " | ".join(f"‖w({t})‖" for t in times)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from fmpy.util import read_csv
 from helpers import PAPER_CASES, ROOT, cli, paper_until, run_direct
 
@@ -107,6 +108,53 @@ def test_build_standalone_builds_into_its_folder_and_reports_sizes_and_time(
     out = capsys.readouterr().out
     assert "plant: build/fmus/standalone/plant.fmu (standalone): 20.0 MiB, 60.0 MiB unpacked" in out
     assert "built in 4.2 s" in out
+
+
+@pytest.mark.parametrize(
+    ("args", "folder"),
+    [
+        ([], "build/fmus"),
+        (["--agents", "3"], "build/fmus/n3_K101"),
+        (["--agents", "3", "--standalone"], "build/fmus/n3_K101/standalone"),
+    ],
+)
+def test_build_puts_fmus_where_run_looks_for_them(tmp_path, monkeypatch, args, folder):
+    from pathlib import Path
+
+    from orchestrator import cli as cli_mod
+    from orchestrator.fmu.build import FmuReport, fmu_folder
+
+    calls = []
+
+    def fake(model, options, out, force=False):
+        calls.append((options, out))
+        return FmuReport(out / f"{model}.fmu", options.standalone, 1 << 20, 1 << 20, 1.0, True)
+
+    monkeypatch.setattr(cli_mod, "build_fmu_report", fake)
+    monkeypatch.chdir(tmp_path)
+    assert cli_mod.invoke(["build", *args]) == 0
+    assert {out for _, out in calls} == {Path(folder)}
+    # the folder fmus_for reads for a case of these sizes
+    assert fmu_folder(Path("build/fmus"), calls[0][0]) == Path(folder)
+
+
+def test_the_summary_table_heads_its_columns_with_the_report_times_and_reference():
+    from orchestrator.cli import summary_table
+
+    case = {
+        "status": "ok",
+        "w_norm_at": {"0": 0.3, "2.5": 0.2},
+        "ratios_to_fixed": {"int_w2": 0.9, "int_u2": 1.0},
+        "wall_seconds": 1.0,
+    }
+    summary = {
+        "scenario": "s",
+        "engine": "fmi",
+        "cases": {"a": case},
+        "claims": {"reference": "ref"},
+    }
+    heads = [c.header for c in summary_table(summary).columns]
+    assert heads == ["case", "status", "‖w(0)‖", "‖w(2.5)‖", "∫‖w‖²/ref", "∫|u|²/ref", "wall s"]
 
 
 def test_export_standalone_exports_the_standalone_build(tmp_path, monkeypatch, paper_fmus):
