@@ -488,13 +488,13 @@ def resolve_case(
     roots = (*([base_dir] if base_dir is not None else []), *limits.table_dirs)
     try:
         plant_params = full_parameters(PLANT_PARAMETERS, {"n": n, "K": k}, plant)
-        plant_config(plant_params, n, k, base_dir, roots)
+        plant_cfg = plant_config(plant_params, n, k, base_dir, roots)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [plant] {exc}") from exc
     try:
         flat = expand_agents(agents, n, "agents")
         agents_params = full_parameters(AGENTS_PARAMETERS, {"n": n}, flat)
-        agents_config(agents_params, n)
+        agents_cfg = agents_config(agents_params, n)
     except ConfigError as exc:
         raise ScenarioError(f"case {name!r}: [agents] {exc}") from exc
     for key in SHARED_PARAMETERS:
@@ -505,6 +505,9 @@ def resolve_case(
                 "in both tables"
             )
     case = Case(name, description, settings, plant_params, agents_params, base_dir, roots)
+    # The configs just built and checked are the case's own (its cached properties): tables
+    # are read once.
+    case.__dict__.update(plant_config=plant_cfg, agents_config=agents_cfg)
     try:
         limits.check(case)
     except ConfigError as exc:
