@@ -1464,9 +1464,7 @@ void fmi2FreeInstance(fmi2Component c)
     if (gw == NULL) {
         return;
     }
-    free(gw->strings);
-    gw->strings = NULL;
-    gw_instance_free(gw);
+    gw_instance_free(gw); /* which frees its strings too */
     gw_release_bridge();
 }
 
