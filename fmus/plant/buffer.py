@@ -64,12 +64,23 @@ class BufferCheckpoint:
         return {"times": np.array(self.times, dtype=float)[order], "coefficients": fields}
 
 
+def history_rows(tau_max: float, dt: float) -> float:
+    """Rows a HistoryBuffer for delays up to tau_max at internal step dt allocates:
+    ⌈τ_max/dt⌉ + 3, at least 4 (4 without a delay); inf when τ_max/dt overflows."""
+    if tau_max <= 0:
+        return 4.0
+    ratio = tau_max / dt
+    if not math.isfinite(ratio):
+        return math.inf
+    return max(4.0, float(math.ceil(ratio)) + 3.0)
+
+
 class HistoryBuffer:
     """Rows at increasing times; keeps what a delay of up to tau_max needs, and grows if asked."""
 
     def __init__(self, n_unknowns: int, tau_max: float, dt: float) -> None:
         self._tau_max = float(tau_max)
-        cap = max(4, math.ceil(self._tau_max / dt) + 3) if self._tau_max > 0 else 4
+        cap = int(history_rows(self._tau_max, dt))
         self._fields = np.zeros((cap, n_unknowns))
         # The times as a Python list ring (bisect on it needs no array temporaries).
         self._times: list[float] = [math.nan] * cap

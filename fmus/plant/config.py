@@ -12,6 +12,7 @@ from fmus.common.errors import (
     require_one_of,
     require_positive,
 )
+from fmus.plant.buffer import history_rows
 from fmus.plant.delay import ConstantDelay, DelayProfile
 from fmus.plant.history import History, ModeHistory, PaperHistory, TableHistory
 
@@ -126,12 +127,7 @@ class PlantConfig:
 
 
 def history_nbytes(n_unknowns: int, tau_max: float, dt: float) -> float:
-    """Bytes of the delay history buffer for internal step dt [s]: (⌈τ_max/dt⌉ + 3) rows of
-    n_unknowns doubles, plus their times (fmus/plant/buffer.py keeps exactly that); inf when
-    τ_max/dt overflows."""
-    if tau_max <= 0:
-        return float(8 * 4 * (n_unknowns + 1))
-    ratio = tau_max / dt
-    if not math.isfinite(ratio):
-        return math.inf
-    return 8.0 * max(4.0, float(math.ceil(ratio)) + 3.0) * (n_unknowns + 1)  # may be inf
+    """Bytes of the delay history buffer for internal step dt [s]: its rows (history_rows, what
+    fmus/plant/buffer.py allocates) of n_unknowns doubles, plus their times; inf when τ_max/dt
+    overflows."""
+    return 8.0 * history_rows(tau_max, dt) * (n_unknowns + 1)  # may be inf
