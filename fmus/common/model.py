@@ -226,7 +226,6 @@ class _Access:
     """What a block of value references touches (cached per block)."""
 
     slots: np.ndarray
-    bases: frozenset[str]
     outputs: bool
     #: the first output and the first parameter in the block (for the refusals), or None
     first_output: str | None = None
@@ -315,13 +314,9 @@ class Model(ABC):
         }
         #: the parameters the core was built with (a state restored with the same ones keeps it)
         self._core_key: tuple[Any, ...] | None = None
-        pars = [
-            e
-            for e in self.layout.elements
-            if e.var.causality == "parameter" and e.var.type == "Real"
-        ]
-        self._parameter_slots = np.array([e.slot for e in pars], dtype=np.int64)
-        self._parameter_names = [e.name for e in pars]
+        # the Real parameters (what an overflow may be blamed on)
+        self._parameter_slots = self._param_slots["Real"]
+        self._parameter_names = [e.name for e in params if e.var.type == "Real"]
         self._set_defaults()
         #: the usual size of each Real input and parameter (its default, at least 1): what an
         #: overflow is blamed on is the value farthest above it
@@ -459,7 +454,6 @@ class Model(ABC):
         )
         hit = _Access(
             slots,
-            bases,
             bool((causes == _OUTPUT).any()),
             outs[0] if outs else None,
             pars[0] if pars else None,

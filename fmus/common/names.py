@@ -11,7 +11,7 @@ import re
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable, Sequence
+    from collections.abc import Sequence
 
 _NAME = re.compile(r"^(?P<base>[A-Za-z_][A-Za-z0-9_]*)(?:\[(?P<index>[^\]]*)\])?$")
 
@@ -63,12 +63,3 @@ def indexed(base: str, n: int) -> tuple[str, ...]:
 def sort_key(name: str) -> tuple[str, tuple[int, ...]]:
     """Order names by base, then numerically by index (theta[10] after theta[9])."""
     return split(name)
-
-
-def grouped(names: Iterable[str]) -> dict[str, list[tuple[int, ...]]]:
-    """{base: [index, …]} of a list of names, in the order given."""
-    out: dict[str, list[tuple[int, ...]]] = {}
-    for name in names:
-        base, index = split(name)
-        out.setdefault(base, []).append(index)
-    return out

@@ -80,7 +80,6 @@ def register_table(slave: Fmi2Slave, layout: Layout) -> None:
     """Register every element of the layout with pythonfmu, in value-reference order."""
     for e in layout.elements:
         var = e.var
-        causality = "local" if var.causality == "local" else var.causality
         if var.causality == "output":
             initial = Fmi2Initial.calculated
         else:
@@ -88,7 +87,7 @@ def register_table(slave: Fmi2Slave, layout: Layout) -> None:
         slave.register_variable(
             _KINDS[var.type](
                 e.name,
-                causality=_CAUSALITY[causality],
+                causality=_CAUSALITY[var.causality],
                 variability=_VARIABILITY[var.variability],
                 initial=initial,
                 description=var.element_description(e.index),
