@@ -43,7 +43,7 @@ from fmus.common.model import PARAMETERS_FILE
 from fmus.common.params import CODE_SUFFIX
 from orchestrator.config.scenario import SPECS
 from orchestrator.errors import UsageError
-from orchestrator.files import atomic_path
+from orchestrator.files import atomic_path, write_bytes
 from orchestrator.run.coupling import CONNECTIONS, SYSTEM_OUTPUTS
 from orchestrator.run.runner import initial_inputs
 
@@ -167,7 +167,7 @@ def typed_parameters(
 def connections(n_agents: int) -> list[tuple[str, str, str, str]]:
     """The interface connections (shared/interface.md) for agents 1..n: (from, var, to, var)."""
     return [
-        (src, f"{sv}[{i}]", dst, f"{dv}[{i}]")
+        (src, names.element(sv, (i,)), dst, names.element(dv, (i,)))
         for src, sv, dst, dv in CONNECTIONS
         for i in range(1, n_agents + 1)
     ]
@@ -389,7 +389,5 @@ def export_case(case: Case, fmus: dict[str, Path], out_dir: Path) -> Export:
             for c in COMPONENTS:
                 # FMUs are zips already: store them as they are.
                 zf.write(copies[c], in_archive[c], compress_type=zipfile.ZIP_STORED)
-    osp_path = out_dir / OSP_FILE
-    with atomic_path(osp_path) as tmp:
-        tmp.write_bytes(osp)
+    osp_path = write_bytes(out_dir / OSP_FILE, osp)
     return Export(ssp=archives[".ssp"], flat_ssp=archives[".flat.ssp"], osp=osp_path, fmus=copies)
