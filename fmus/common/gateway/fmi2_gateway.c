@@ -56,7 +56,6 @@
 /* Marker so tooling can recognise a gateway binary (see orchestrator/gateway.py). */
 __attribute__((used)) static const char gateway_marker[] = "FMI2_DPS_GATEWAY_V2";
 
-#define GW_MSG_MAX 4096
 #define GW_TRIED_MAX 8192
 #define GW_INSTANCE_MAGIC 0x44505347u /* "DPSG": set while the instance is live */
 
@@ -310,21 +309,26 @@ static void gw_emit(GatewayInstance *gw, fmi2Status status, const char *category
 }
 
 /* The gateway's own messages: "<instance>: <text>" (these are real formats, written here). */
-__attribute__((format(printf, 3, 4))) static void gw_log(GatewayInstance *gw, fmi2Status status,
-                                                          const char *fmt, ...)
+/* "<instance>: [<what>: ]<formatted>", sized to fit: the instance name and the list of what
+ * was tried have no fixed bound. */
+static void gw_vlog(GatewayInstance *gw, fmi2Status status, const char *what, const char *fmt, va_list args)
 {
-    /* Sized to fit: the instance name and the list of what was tried have no fixed bound. */
-    va_list args;
-    char *message;
-    va_start(args, fmt);
-    message = dps_vformat(gw->instanceName, NULL, fmt, args);
-    va_end(args);
+    char *message = dps_vformat(gw->instanceName, what, fmt, args);
     if (message == NULL) {
         gw_emit(gw, status, NULL, "(a message could not be formatted: out of memory)");
         return;
     }
     gw_emit(gw, status, NULL, message);
     free(message);
+}
+
+__attribute__((format(printf, 3, 4))) static void gw_log(GatewayInstance *gw, fmi2Status status,
+                                                          const char *fmt, ...)
+{
+    va_list args;
+    va_start(args, fmt);
+    gw_vlog(gw, status, NULL, fmt, args);
+    va_end(args);
 }
 
 /* The bridge's logger (DpsLogFn). */
@@ -419,12 +423,10 @@ static fmi2Status gw_end(GatewayInstance *gw, fmi2Status status)
 __attribute__((format(printf, 3, 4))) static fmi2Status gw_fail(GatewayInstance *gw, const char *call,
                                                                  const char *fmt, ...)
 {
-    char text[GW_MSG_MAX];
     va_list args;
     va_start(args, fmt);
-    vsnprintf(text, sizeof text, fmt, args);
+    gw_vlog(gw, fmi2Error, call, fmt, args); /* whole: no fixed-size buffer in between */
     va_end(args);
-    gw_log(gw, fmi2Error, "%s: %s", call, text);
     return gw_end(gw, fmi2Error);
 }
 
