@@ -1633,32 +1633,14 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* FMU state.                                                                */
 /* ------------------------------------------------------------------------ */
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+/* The end of fmi2GetFMUstate and fmi2DeSerializeFMUstate: keep the model's state py (owned
+ * from here: freed on every failure) in `state`, or in a new record with a new handle when
+ * state is NULL, with the instance's machine state, last time and termination wish it goes
+ * back to; *out gets its handle. A status worse than a warning, or no py, keeps nothing. */
+static fmi2Status gw_keep_state(GatewayInstance *gw, const char *call, fmi2Status status, void *py,
+                                GwFmuState *state, int machine, double lastTime, int wantsToTerminate,
+                                fmi2FMUstate *out)
 {
-    const char *call = "fmi2GetFMUstate";
-    GatewayInstance *gw = gw_begin(c, call, MASK_FMUstate);
-    GwFmuState *state = NULL;
-    void *py = NULL;
-    fmi2Status status;
-
-    if (gw == NULL) {
-        return fmi2Error;
-    }
-    if (FMUstate == NULL) {
-        return gw_fail(gw, call, "FMUstate is NULL");
-    }
-    if (*FMUstate != NULL) {
-        /* FMI 2.0: a non-NULL *FMUstate is a state of this instance to be overwritten. */
-        state = gw_find_state(gw, *FMUstate);
-        if (state == NULL) {
-            return gw_fail(gw, call,
-                           "*FMUstate = %p is not a live FMU state of this instance (freed already, or "
-                           "another instance's); pass NULL for a new state",
-                           *FMUstate);
-        }
-    }
-    /* A model that logged an error made no state, whatever it returned. */
-    status = gw_worst(gw, gw->api->getState(gw->slave, &py));
     if (status > fmi2Warning || py == NULL) {
         if (py != NULL) {
             gw->api->freeState(py); /* a result that came with an error is not a state */
@@ -1686,11 +1668,41 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
         state->blobSize = 0;
     }
     state->py = py;
-    state->machine = gw->state;
-    state->lastSuccessfulTime = gw->lastSuccessfulTime;
-    state->wantsToTerminate = gw->wantsToTerminate;
-    *FMUstate = state->handle;
+    state->machine = machine;
+    state->lastSuccessfulTime = lastTime;
+    state->wantsToTerminate = wantsToTerminate;
+    *out = state->handle;
     return gw_end(gw, status);
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    const char *call = "fmi2GetFMUstate";
+    GatewayInstance *gw = gw_begin(c, call, MASK_FMUstate);
+    GwFmuState *state = NULL;
+    void *py = NULL;
+    fmi2Status status;
+
+    if (gw == NULL) {
+        return fmi2Error;
+    }
+    if (FMUstate == NULL) {
+        return gw_fail(gw, call, "FMUstate is NULL");
+    }
+    if (*FMUstate != NULL) {
+        /* FMI 2.0: a non-NULL *FMUstate is a state of this instance to be overwritten. */
+        state = gw_find_state(gw, *FMUstate);
+        if (state == NULL) {
+            return gw_fail(gw, call,
+                           "*FMUstate = %p is not a live FMU state of this instance (freed already, or "
+                           "another instance's); pass NULL for a new state",
+                           *FMUstate);
+        }
+    }
+    /* A model that logged an error made no state, whatever it returned. */
+    status = gw_worst(gw, gw->api->getState(gw->slave, &py));
+    return gw_keep_state(gw, call, status, py, state, gw->state, gw->lastSuccessfulTime, gw->wantsToTerminate,
+                         FMUstate);
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
@@ -1847,38 +1859,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                        size - GW_BLOB_HEADER, (unsigned long long)payload);
     }
     status = gw_worst(gw, gw->api->deserializeState(gw->slave, bytes + GW_BLOB_HEADER, size - GW_BLOB_HEADER, &py));
-    if (status > fmi2Warning || py == NULL) {
-        if (py != NULL) {
-            gw->api->freeState(py); /* the model refused the bytes: no state to keep */
-        }
-        return gw_end(gw, status > fmi2Warning ? status : fmi2Error);
-    }
-    if (state == NULL) {
-        state = calloc(1, sizeof *state);
-        if (state == NULL) {
-            gw->api->freeState(py);
-            return gw_fail(gw, call, "out of memory");
-        }
-        state->handle = gw_new_handle();
-        if (state->handle == NULL) {
-            gw->api->freeState(py);
-            free(state);
-            return gw_fail(gw, call, "out of memory (no address space for a handle)");
-        }
-        state->next = gw->states;
-        gw->states = state;
-    } else {
-        gw->api->freeState(state->py);
-        free(state->blob);
-        state->blob = NULL;
-        state->blobSize = 0;
-    }
-    state->py = py;
-    state->machine = 1 << machineIndex;
-    state->lastSuccessfulTime = lastTime;
-    state->wantsToTerminate = wants != 0;
-    *FMUstate = state->handle;
-    return gw_end(gw, status);
+    return gw_keep_state(gw, call, status, py, state, 1 << machineIndex, lastTime, wants != 0, FMUstate);
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
