@@ -42,6 +42,7 @@ from fmus.agents.laws import (
     total_force,
 )
 from fmus.common.errors import InputError, finite_inputs
+from fmus.common.steps import step_count
 
 if TYPE_CHECKING:
     from fmus.agents.config import AgentsConfig
@@ -138,10 +139,7 @@ def fastest_vehicle(cfg: AgentsConfig) -> tuple[float, int]:
 def interval_count(cfg: AgentsConfig, h: float) -> float:
     """How many check intervals `advance` splits a step h into: ⌈h/dt_max⌉, and more where a
     vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when the count overflows)."""
-    by_dt, by_rate = h / cfg.dt_max, h * _rate_bound(cfg)
-    if not math.isfinite(max(by_dt, by_rate)):
-        return math.inf
-    return float(max(1, math.ceil(by_dt - 1e-9), math.ceil(by_rate - 1e-9)))
+    return step_count(max(h / cfg.dt_max, h * _rate_bound(cfg)))
 
 
 # -- events on the exact trajectory of one vehicle --------------------------------------------------

@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from fmus.agents.core import AgentsCore, fastest_vehicle, interval_count
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
-from fmus.common.model import Dep, Model, Var, params, step_count
+from fmus.common.model import Dep, Model, Var, params
+from fmus.common.steps import step_count
 
 if TYPE_CHECKING:
     from collections.abc import Mapping

@@ -872,11 +872,3 @@ class Model(ABC):
 
 
 _DTYPES = {"Real": np.float64, "Integer": np.int64, "Boolean": bool}
-
-
-def step_count(ratio: float) -> float:
-    """⌈ratio⌉ (at least 1) steps of a length that fits `ratio` times; inf when the ratio
-    overflowed."""
-    if not math.isfinite(ratio):
-        return math.inf
-    return float(max(1, math.ceil(ratio - 1e-9)))

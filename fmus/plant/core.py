@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fmus.common.errors import InputError, finite_inputs
+from fmus.common.steps import step_count
 from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
     box_drive,
@@ -277,7 +278,7 @@ class PlantCore:
                 f"= {t!r} does not continue from the plant's time {self.t!r}",
             )
         warnings = self._outside_warnings(theta)
-        m = max(1, math.ceil(h / self.cfg.dt_max - 1e-9))
+        m = int(step_count(h / self.cfg.dt_max))  # the model checked it is finite
         st = self._factors(h / m, m)
         times = (t + st.offsets).tolist()
         times[-1] = t + h

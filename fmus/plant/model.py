@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from fmus.common.errors import ConfigError, InputError
-from fmus.common.model import Dep, Model, Var, params, step_count
+from fmus.common.model import Dep, Model, Var, params
 from fmus.common.paper import paper_positions
+from fmus.common.steps import step_count
 from fmus.plant.config import PlantConfig, history_nbytes
 from fmus.plant.core import PlantCore
 from fmus.plant.history import TableHistory
