@@ -913,6 +913,49 @@ static fmi2Status br_get_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
     return br_leave(s, call, ok, gil);
 }
 
+/* A new list of the values as Python ints made by box (PyLong_FromLong, or PyBool_FromLong for
+ * fmi2Boolean, which is an int too); NULL with the exception set. */
+static PyObject *br_int_list(const fmi2Integer values[], size_t n, PyObject *(*box)(long))
+{
+    PyObject *list = PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; list != NULL && i < n; ++i) {
+        PyObject *item = box(values[i]);
+        if (item == NULL) {
+            Py_CLEAR(list);
+        } else {
+            PyList_SET_ITEM(list, (Py_ssize_t)i, item);
+        }
+    }
+    return list;
+}
+
+/* A new list of the values as Python floats; NULL with the exception set. */
+static PyObject *br_real_list(const fmi2Real values[], size_t n)
+{
+    PyObject *list = PyList_New((Py_ssize_t)n);
+    for (size_t i = 0; list != NULL && i < n; ++i) {
+        PyObject *item = PyFloat_FromDouble(values[i]);
+        if (item == NULL) {
+            Py_CLEAR(list);
+        } else {
+            PyList_SET_ITEM(list, (Py_ssize_t)i, item);
+        }
+    }
+    return list;
+}
+
+/* instance.<method>(vrs, vals) with the GIL held; takes vals (a new reference, or NULL after a
+ * failure, when nothing is called). Returns the result (new reference) or NULL. */
+static PyObject *br_set_list(DpsSlave *s, const char *method, const fmi2ValueReference vr[], size_t nvr,
+                             PyObject *vals)
+{
+    PyObject *vrs = vals != NULL ? br_vr_list(vr, nvr) : NULL;
+    PyObject *r = vrs != NULL ? PyObject_CallMethod(s->instance, method, "OO", vrs, vals) : NULL;
+    Py_XDECREF(vrs);
+    Py_XDECREF(vals);
+    return r;
+}
+
 static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
     const char *call = "fmi2SetReal";
@@ -934,22 +977,7 @@ static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
             br_release_view(vrs, vrBase);
         }
     } else {
-        PyObject *vrs = br_vr_list(vr, nvr);
-        PyObject *vals = vrs != NULL ? PyList_New((Py_ssize_t)nvr) : NULL;
-        int built = vals != NULL;
-        for (size_t i = 0; built && i < nvr; ++i) {
-            PyObject *item = PyFloat_FromDouble(value[i]);
-            if (item == NULL) {
-                built = 0;
-            } else {
-                PyList_SET_ITEM(vals, (Py_ssize_t)i, item);
-            }
-        }
-        if (built) {
-            r = PyObject_CallMethod(s->instance, "set_real", "OO", vrs, vals);
-        }
-        Py_XDECREF(vals);
-        Py_XDECREF(vrs);
+        r = br_set_list(s, "set_real", vr, nvr, br_real_list(value, nvr));
     }
     Py_XDECREF(r);
     return br_leave(s, call, r != NULL, gil);
@@ -994,28 +1022,12 @@ static fmi2Status br_set_integer(DpsSlave *s, const fmi2ValueReference vr[], siz
 {
     const char *call = "fmi2SetInteger";
     PyGILState_STATE gil;
-    PyObject *vrs, *vals, *r = NULL;
-    int built;
+    PyObject *r;
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
     }
-    vrs = br_vr_list(vr, nvr);
-    vals = vrs != NULL ? PyList_New((Py_ssize_t)nvr) : NULL;
-    built = vals != NULL;
-    for (size_t i = 0; built && i < nvr; ++i) {
-        PyObject *item = PyLong_FromLong(value[i]);
-        if (item == NULL) {
-            built = 0;
-        } else {
-            PyList_SET_ITEM(vals, (Py_ssize_t)i, item);
-        }
-    }
-    if (built) {
-        r = PyObject_CallMethod(s->instance, "set_integer", "OO", vrs, vals);
-    }
+    r = br_set_list(s, "set_integer", vr, nvr, br_int_list(value, nvr, PyLong_FromLong));
     Py_XDECREF(r);
-    Py_XDECREF(vals);
-    Py_XDECREF(vrs);
     return br_leave(s, call, r != NULL, gil);
 }
 
@@ -1052,28 +1064,12 @@ static fmi2Status br_set_boolean(DpsSlave *s, const fmi2ValueReference vr[], siz
 {
     const char *call = "fmi2SetBoolean";
     PyGILState_STATE gil;
-    PyObject *vrs, *vals, *r = NULL;
-    int built;
+    PyObject *r;
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
     }
-    vrs = br_vr_list(vr, nvr);
-    vals = vrs != NULL ? PyList_New((Py_ssize_t)nvr) : NULL;
-    built = vals != NULL;
-    for (size_t i = 0; built && i < nvr; ++i) {
-        PyObject *item = PyBool_FromLong(value[i]);
-        if (item == NULL) {
-            built = 0;
-        } else {
-            PyList_SET_ITEM(vals, (Py_ssize_t)i, item);
-        }
-    }
-    if (built) {
-        r = PyObject_CallMethod(s->instance, "set_boolean", "OO", vrs, vals);
-    }
+    r = br_set_list(s, "set_boolean", vr, nvr, br_int_list(value, nvr, PyBool_FromLong));
     Py_XDECREF(r);
-    Py_XDECREF(vals);
-    Py_XDECREF(vrs);
     return br_leave(s, call, r != NULL, gil);
 }
 
@@ -1277,34 +1273,6 @@ static fmi2Status br_deserialize_state(DpsSlave *s, const unsigned char *bytes, 
 /* Derivatives.                                                              */
 /* ------------------------------------------------------------------------ */
 
-static PyObject *br_int_list(const fmi2Integer values[], size_t n)
-{
-    PyObject *list = PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; list != NULL && i < n; ++i) {
-        PyObject *item = PyLong_FromLong(values[i]);
-        if (item == NULL) {
-            Py_CLEAR(list);
-        } else {
-            PyList_SET_ITEM(list, (Py_ssize_t)i, item);
-        }
-    }
-    return list;
-}
-
-static PyObject *br_real_list(const fmi2Real values[], size_t n)
-{
-    PyObject *list = PyList_New((Py_ssize_t)n);
-    for (size_t i = 0; list != NULL && i < n; ++i) {
-        PyObject *item = PyFloat_FromDouble(values[i]);
-        if (item == NULL) {
-            Py_CLEAR(list);
-        } else {
-            PyList_SET_ITEM(list, (Py_ssize_t)i, item);
-        }
-    }
-    return list;
-}
-
 static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference vr[], size_t nvr,
                                            const fmi2Integer order[], const fmi2Real value[])
 {
@@ -1319,7 +1287,7 @@ static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference
         return fmi2Error;
     }
     vrs = br_vr_list(vr, nvr);
-    orders = vrs != NULL ? br_int_list(order, nvr) : NULL;
+    orders = vrs != NULL ? br_int_list(order, nvr, PyLong_FromLong) : NULL;
     vals = orders != NULL ? br_real_list(value, nvr) : NULL;
     if (vals != NULL) {
         r = PyObject_CallMethod(s->instance, "set_real_input_derivatives", "OOO", vrs, orders, vals);
@@ -1346,7 +1314,7 @@ static fmi2Status br_get_output_derivatives(DpsSlave *s, const fmi2ValueReferenc
         return fmi2Error;
     }
     vrs = br_vr_list(vr, nvr);
-    orders = vrs != NULL ? br_int_list(order, nvr) : NULL;
+    orders = vrs != NULL ? br_int_list(order, nvr, PyLong_FromLong) : NULL;
     if (orders != NULL) {
         r = PyObject_CallMethod(s->instance, "get_real_output_derivatives", "OO", vrs, orders);
     }
