@@ -277,6 +277,8 @@ class Model(ABC):
         #: messages for the host at warning level, drained by the adapter after each call
         self.warnings: list[str] = []
         self._fresh = False
+        #: the step sizes whose limits were checked, each with the core they were checked for
+        self._limits_checked: dict[float, Any] = {}
         self._access: dict[tuple[int, str, bytes], _Access] = {}
         #: choice codes set after their names (their errors are reported first)
         self._codes_set_last: set[str] = set()
@@ -700,6 +702,19 @@ class Model(ABC):
                 f"= {h:g} s is below the resolution of the time t = {t!r} s (t + h == t): the "
                 "step would not advance time",
             )
+        # The limits depend on h and the parameters alone, which are fixed while the core
+        # lives: each step size is checked once per core.
+        core = self.core
+        if core is None or self._limits_checked.get(h) is not core:
+            self.check_step_limits(h)
+            if core is not None:
+                if len(self._limits_checked) >= 16:
+                    self._limits_checked.clear()
+                self._limits_checked[h] = core
+
+    def check_step_limits(self, h: float) -> None:
+        """InputError when a step of h would do more work than the limits allow (called once
+        per step size and core)."""
         if "max_internal_steps" in self._vars:
             limit = int(self.block("max_internal_steps"))
             m = self.internal_steps(h)

@@ -78,6 +78,7 @@ class PlantModel(Model):
     def __init__(self, sizes: Mapping[str, int], resources: Any = None) -> None:
         super().__init__(sizes, resources)
         self._positions_stale = True
+        self._u_rate = self.rates[self.layout.blocks["u"][1]]  # a view
 
     # -- parameters → validated config → core --------------------------------------------------
     def make_core(self) -> PlantCore:
@@ -116,8 +117,8 @@ class PlantModel(Model):
     def internal_steps(self, h: float) -> float:
         return step_count(h / float(self.block("dt_max")))
 
-    def _check_step(self, t: float, h: float) -> None:
-        super()._check_step(t, h)
+    def check_step_limits(self, h: float) -> None:
+        super().check_step_limits(h)
         # An internal step costs in proportion to the cells (a million cells make each one
         # about 0.2 s), and more where 2·n_cells makes a slow FFT length (up to 13 times), so
         # max_internal_steps alone does not bound a call.
@@ -138,6 +139,11 @@ class PlantModel(Model):
                 f"than max_cell_steps = {limit:g}: take smaller steps, use fewer cells"
                 f"{' or a size with small factors' if weight > 1.0 else ''} or raise the limit",
             )
+        # A step shorter than dt_max refines the history's rows: within the limit too.
+        cfg = self.core.cfg if self.core is not None else None
+        dt = h / m
+        if cfg is not None and dt < cfg.dt_max:
+            self._check_history(history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt), cfg, dt)
 
     def core_built(self) -> None:
         self._positions_stale = True
@@ -162,17 +168,14 @@ class PlantModel(Model):
         }
 
     def advance(self, t: float, h: float) -> None:
-        # A step shorter than dt_max refines the history's rows: within the limit too.
-        cfg = self.core.cfg
-        dt = h / self.internal_steps(h)
-        if dt < cfg.dt_max:
-            self._check_history(history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, dt), cfg, dt)
-        u_rate = self.rates[self.layout.blocks["u"][1]]
+        u_rate = self._u_rate
         try:
             warnings = self.core.step(
                 t, h, self.block("theta"), self.block("theta_dot"), self.block("u"), u_rate
             )
         except MemoryError:
+            cfg = self.core.cfg
+            dt = h / self.internal_steps(h)
             need = history_nbytes(cfg.n_unknowns, cfg.delay.tau_max, min(dt, cfg.dt_max))
             raise self._unallocated(need, cfg, min(dt, cfg.dt_max)) from None
         self.warnings.extend(warnings)
