@@ -135,7 +135,7 @@ class StepController:
 
     def values(self, execution: Execution) -> np.ndarray:
         """The error variables now, in one vector."""
-        return np.concatenate([execution.slaves[s].get(n) for s, n in self._where])
+        return np.concatenate([execution.read(s, n) for s, n in self._where])
 
     def error(self, predicted: np.ndarray, actual: np.ndarray) -> float:
         """max_i |actual − predicted| / (atol_i + tol·|actual|) (the step's normalised error)."""

@@ -9,7 +9,7 @@ inputs it depends on), then groups consecutive connections between the same two 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 from fmus.agents.model import AgentsModel
@@ -103,6 +103,9 @@ class Coupling:
 
     order: tuple[str, ...]
     links: tuple[Link, ...]
+    #: per slave, what each of its Real outputs depends on directly (input bases): which
+    #: later sets can change a value read earlier in the exchange (empty: any set can)
+    depends: Mapping[str, Mapping[str, frozenset[str]]] = field(default_factory=dict)
 
     @classmethod
     def of(
@@ -144,13 +147,38 @@ class Coupling:
                 last.dst_names += dst
             else:
                 links.append(Link(c.src, c.dst, src, dst, deriv))
-        return cls(tuple(order or layouts), tuple(links))
+        depends = {
+            slave: {
+                e.name: frozenset(d.input for d in e.var.depends)
+                for e in layout.elements
+                if e.var.causality == "output"
+            }
+            for slave, layout in layouts.items()
+        }
+        return cls(tuple(order or layouts), tuple(links), depends)
+
+    def read_with(self, slave: str, outputs: Sequence[str]) -> int | None:
+        """The index of the exchange's last link that reads `slave`, if `outputs` (element
+        names) can be read together with it: no later link of the exchange sets an input of
+        `slave` that one of them depends on. None otherwise (they are read after it)."""
+        reads = [i for i, k in enumerate(self.links) if k.src == slave]
+        deps = self.depends.get(slave, {})
+        if not reads or not all(n in deps for n in outputs):
+            return None
+        later = {
+            names.split(d)[0]
+            for k in self.links[reads[-1] + 1 :]
+            if k.dst == slave
+            for d in k.dst_names
+        }
+        return None if any(deps[n] & later for n in outputs) else reads[-1]
 
     def fresh(self) -> Coupling:
         """A copy with no transferred values remembered (one per execution)."""
         return Coupling(
             self.order,
             tuple(Link(k.src, k.dst, k.src_names, k.dst_names, k.derivative) for k in self.links),
+            self.depends,
         )
 
     def into(self, slave: str) -> tuple[Link, ...]:

@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from orchestrator.run.coupling import Coupling, Link
 
 
+_UNSEEN: Any = object()
+
+
 class Slave(Protocol):
     """The calls the master makes, by FMI variable name."""
 
@@ -174,11 +177,25 @@ class Execution:
     h: float = 0.0
     #: the time between the last two exchanges [s] (inputs extrapolate with it)
     h_previous: float = 0.0
+    #: what is read of each slave after every exchange (what the observers record): read in
+    #: the exchange's own get from that slave where nothing set later can change it
+    watched: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.coupling = self.coupling.fresh()
         self.now = self.start_time
         self.h = self.h_previous = self.step_size
+        # link index → (slave, the names its get reads, where the watched ones are in them)
+        self._reads: dict[int, tuple[str, tuple[str, ...], np.ndarray]] = {}
+        for slave, names in self.watched.items():
+            i = self.coupling.read_with(slave, names)
+            if i is not None:
+                own = self.coupling.links[i].src_names
+                both = own + tuple(n for n in names if n not in own)
+                self._reads[i] = (slave, both, np.array([both.index(n) for n in names]))
+        #: the watched values of the last exchange, by slave (none while a step is under way)
+        self._watched_values: dict[str, np.ndarray] = {}
+        self._picks: dict[tuple[str, tuple[str, ...]], np.ndarray | None] = {}
 
     @property
     def stop_time(self) -> float:
@@ -213,9 +230,38 @@ class Execution:
         self.slaves[link.dst].set_rates(link.dst_names, (values - link.last) / self.h)
 
     def exchange(self) -> None:
-        """Every link, in the order of the direct feedthroughs (θ → y, w± → u)."""
-        for link in self.coupling.links:
-            self.transfer(link)
+        """Every link, in the order of the direct feedthroughs (θ → y, w± → u); the watched
+        values come with the links' gets where they can."""
+        self._watched_values.clear()
+        for i, link in enumerate(self.coupling.links):
+            read = self._reads.get(i)
+            if read is None:
+                self.transfer(link)
+                continue
+            slave, both, picks = read
+            values = self.slaves[slave].get(both)
+            own = values[: len(link.src_names)]
+            self.slaves[link.dst].set(link.dst_names, own)
+            link.remember(own)
+            self._watched_values[slave] = values[picks]
+
+    def read(self, slave: str, names: tuple[str, ...]) -> np.ndarray:
+        """The values of `names` of `slave` now: from the last exchange where they came with
+        it (watched, and nothing changed since), else by a get."""
+        values = self._watched_values.get(slave)
+        if values is not None:
+            key = (slave, names)
+            picks = self._picks.get(key, _UNSEEN)
+            if picks is _UNSEEN:
+                watched = self.watched[slave]
+                picks = self._picks[key] = (
+                    np.array([watched.index(n) for n in names])
+                    if all(n in watched for n in names)
+                    else None
+                )
+            if picks is not None:
+                return values[picks]
+        return self.slaves[slave].get(names)
 
     def initialize(self, max_passes: int = 10) -> None:
         """Exchange in initialisation mode until the t0 outputs stop changing, then leave it."""
@@ -240,6 +286,7 @@ class Execution:
 
     def attempt(self, t: float, h: float) -> None:
         """One step of the algorithm from t over h, after the manipulators' changes."""
+        self._watched_values.clear()  # the step changes them
         for man in self.manipulators:
             man.before_step(self, t)
         self.h = h

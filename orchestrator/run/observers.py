@@ -37,7 +37,7 @@ class Recorder:
         self.times.append(execution.now)
         self.rows.append(
             np.concatenate(
-                [execution.slaves[slave].get(names) for slave, names in self.variables.items()]
+                [execution.read(slave, names) for slave, names in self.variables.items()]
             )
         )
 

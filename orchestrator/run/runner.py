@@ -220,6 +220,7 @@ def run_case(
             observers=observers,
             manipulators=list(manipulators or []),
             control=control,
+            watched=recorder.variables,
         )
         error = execution.run()
     except CoSimError as exc:
