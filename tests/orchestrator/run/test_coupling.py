@@ -52,3 +52,23 @@ def test_each_execution_gets_its_own_link_memory():
     a, b = coupling.fresh(), coupling.fresh()
     a.links[0].remember(np.ones(4))
     assert b.links[0].last is None and coupling.links[0].last is None
+
+
+def test_outputs_are_read_with_the_last_get_only_where_no_later_set_feeds_them():
+    coupling = Coupling.of(layouts_for(2, 5))
+    recorded = ("y[1]", "w_norm", "w_profile[3]")
+    # The plant is last read for y, w± (link 1); the u set after it feeds none of its outputs.
+    assert coupling.read_with("plant", recorded) == 1
+    assert coupling.read_with("agents", ("theta[1]", "u[2]", "f[1]")) == 2
+    # θ set after the plant's y was read: y (which depends on θ) must be read after the
+    # exchange; ‖w‖ (which depends on no input) still comes with the read.
+    y_link, theta_link = coupling.links[1], coupling.links[0]
+    reordered = Coupling(coupling.order, (y_link, theta_link), coupling.depends)
+    assert reordered.read_with("plant", ("y[1]",)) is None
+    assert reordered.read_with("plant", ("w_norm",)) == 0
+    # An input, or a slave the exchange never reads, is never read with a link.
+    assert coupling.read_with("plant", ("theta[1]",)) is None
+    assert (
+        Coupling(coupling.order, (theta_link,), coupling.depends).read_with("plant", ("w_norm",))
+        is None
+    )

@@ -157,6 +157,38 @@ def test_gauss_seidel_calls_the_plant_first():
     assert ("plant", "get") in calls[i:j] and ("agents", "set") in calls[i:j]
 
 
+def test_the_recorded_values_come_with_the_exchange_and_equal_a_get_after_it():
+    """Watched outputs are read in the exchange's own gets: two gets fewer per step, and the
+    records are those of gets after the exchange, bit for bit."""
+    from orchestrator.run.coupling import recorded_variables
+    from orchestrator.run.observers import Recorder
+
+    def run(watched: bool):
+        gets = []
+        slaves = {name: direct_slave(name, 2, 5) for name in ("plant", "agents")}
+        for name, slave in slaves.items():
+            inner = slave.get
+            slave.get = lambda names, inner=inner, name=name: gets.append(name) or inner(names)
+        layouts = layouts_for(2, 5)
+        recorder = Recorder(recorded_variables(layouts))
+        ex = Execution(
+            slaves=slaves,
+            coupling=Coupling.of(layouts),
+            start_time=0.0,
+            step_size=0.01,
+            n_steps=20,
+            algorithm=GaussSeidel(),
+            observers=[recorder],
+            watched=recorder.variables if watched else {},
+        )
+        assert ex.run() is None
+        return recorder.result(), len(gets)
+
+    (fused, n_fused), (plain, n_plain) = run(True), run(False)
+    assert n_plain - n_fused == 2 * 21  # at t0 and after each of the 20 steps
+    assert fused.tobytes() == plain.tobytes()
+
+
 def test_an_fmu_error_mid_run_stops_it_and_keeps_the_results(scenario, paper_fmus, tmp_path):
     case = with_master(scenario.case("mobile"), stop_time=3.0)
     nan = SetValue("plant", "u[1]", math.nan, at_time=1.0)
