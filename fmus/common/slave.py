@@ -268,6 +268,14 @@ class TableSlave(Fmi2Slave):
         if self.model.warnings:
             self._flush_warnings()
 
+    def set_real_input_derivatives_from(self, vrs: memoryview, values: memoryview) -> None:
+        """fmi2SetRealInputDerivatives of first derivatives from the host's arrays (the
+        runtime's fast path: no lists built)."""
+        self._guard(
+            "fmi2SetRealInputDerivatives",
+            lambda: self.model.set_real_input_derivatives(vrs, np.asarray(values)),
+        )
+
     def set_real_input_derivatives(
         self, vrs: list[int], orders: list[int], values: list[float]
     ) -> None:

@@ -23,7 +23,8 @@
  *    them included).
  *  - Input derivatives: set_real_input_derivatives(vrs, orders, values), with three lists
  *    (ints, ints, floats); get_real_output_derivatives(vrs, orders) -> floats. Without them the
- *    calls are fmi2Error.
+ *    calls are fmi2Error. A call whose orders are all 1 goes to the optional fast path
+ *    set_real_input_derivatives_from(vrs, values), with memoryviews as set_real_from.
  *
  * It has no constructors, destructors or atexit handlers, and never finalises Python.
  */
@@ -46,7 +47,7 @@ struct DpsSlave {
     PyObject *instance;  /* the model object */
     PyObject *kwargs;    /* the constructor's arguments, for fmi2Reset */
     PyObject *resources; /* the resources folder as put on sys.path */
-    int getRealInto, setRealFrom, inputDerivatives, outputDerivatives;
+    int getRealInto, setRealFrom, inputDerivatives, inputDerivativesFrom, outputDerivatives;
     char *name; /* the host's instance name, for messages */
     DpsLogFn log;
     void *logContext;
@@ -372,7 +373,7 @@ static PyObject *br_name(PyObject **slot, const char *text)
     return *slot;
 }
 
-static PyObject *s_nameRelease, *s_nameGetRealInto, *s_nameSetRealFrom;
+static PyObject *s_nameRelease, *s_nameGetRealInto, *s_nameSetRealFrom, *s_nameSetRatesFrom;
 
 /* instance.<name>(a, b) through vectorcall; new reference or NULL with an exception set. */
 static PyObject *br_call2(PyObject *instance, PyObject *name, PyObject *a, PyObject *b)
@@ -454,6 +455,7 @@ static void br_refresh_capabilities(DpsSlave *s)
     s->getRealInto = br_has(s->instance, "get_real_into");
     s->setRealFrom = br_has(s->instance, "set_real_from");
     s->inputDerivatives = br_has(s->instance, "set_real_input_derivatives");
+    s->inputDerivativesFrom = br_has(s->instance, "set_real_input_derivatives_from");
     s->outputDerivatives = br_has(s->instance, "get_real_output_derivatives");
 }
 
@@ -1285,6 +1287,30 @@ static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference
     }
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
+    }
+    if (s->inputDerivativesFrom) {
+        /* First derivatives only (the usual call): the host's arrays as views, no lists. Any
+         * other order takes the general path, whose method names it. */
+        size_t i = 0;
+        while (i < nvr && order[i] == 1) {
+            ++i;
+        }
+        if (i == nvr) {
+            PyObject *vrBase, *valBase = NULL;
+            BrDims vrDims, valDims;
+            PyObject *view = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
+            PyObject *vw = view != NULL ? br_view(value, nvr, sizeof value[0], "d", 0, &valBase, &valDims) : NULL;
+            if (vw != NULL) {
+                r = br_call2(s->instance,
+                             br_name(&s_nameSetRatesFrom, "set_real_input_derivatives_from"), view, vw);
+                br_release_view(vw, valBase);
+            }
+            if (view != NULL) {
+                br_release_view(view, vrBase);
+            }
+            Py_XDECREF(r);
+            return br_leave(s, call, r != NULL, gil);
+        }
     }
     vrs = br_vr_list(vr, nvr);
     orders = vrs != NULL ? br_int_list(order, nvr, PyLong_FromLong) : NULL;
