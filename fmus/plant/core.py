@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -31,9 +31,9 @@ from fmus.common.steps import step_count
 from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
     box_drive,
-    dst1_of_odd,
+    dst1_of_padded,
     mass_matvec,
-    odd_extension,
+    padded,
     probe_field,
     sine_eigenvalues,
 )
@@ -69,8 +69,7 @@ def mode_growth_rate(a1: float, a2: float, a3: float, l: float, k: int, tau: flo
     return complex(c + lambertw(a3 * tau * math.exp(-c * tau), 0) / tau)
 
 
-@dataclass(frozen=True)
-class PlantOutputs:
+class PlantOutputs(NamedTuple):
     """Outputs at the current time and box positions."""
 
     y: np.ndarray
@@ -111,15 +110,20 @@ class PlantCore:
         self.dx = cfg.dx
         self.nodes = np.arange(1, cfg.n_cells) * self.dx
         self.profile_x = np.arange(1, cfg.n_profile + 1) * cfg.l / (cfg.n_profile + 1)
+        # The profile points never move: their cells and offsets in them, found once.
+        x = np.minimum(np.maximum(self.profile_x / self.dx, 0.0), cfg.n_cells)
+        self._profile_j = np.minimum(x.astype(np.int64), cfg.n_cells - 1)
+        self._profile_j1 = self._profile_j + 1
+        self._profile_f = x - self._profile_j
         self._mu, sigma = sine_eigenvalues(cfg.n_cells, self.dx)
         self._alpha = -cfg.a1 * sigma + cfg.a2 * self._mu
         self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
         self._norm_weights = 0.5 * cfg.n_cells * self._mu  # wᵀMw = Σ (N/2) μ_k c_k²
         self._stages: dict[tuple[float, int], _Stages] = {}
         self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
-        self._buffer.push(self.t0, self._transform(odd_extension(self._history(self.t0))))
+        self._buffer.push(self.t0, self._transform(padded(self._history(self.t0))))
         self._full: np.ndarray | None = None
-        self._odd = np.zeros(2 * cfg.n_cells)
+        self._padded = np.zeros(2 * cfg.n_cells)
         self._zeros = np.zeros(cfg.n_agents)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
@@ -149,20 +153,19 @@ class PlantCore:
         """w at the nodes 0..N (zeros at both ends): one inverse transform per state."""
         if self._full is None:
             n_cells = self.cfg.n_cells
-            z = self._odd  # the odd extension's zeros at 0 and N are never written
-            z[1:n_cells] = c = self._buffer.latest
-            np.negative(c[::-1], out=z[n_cells + 1 :])
+            z = self._padded  # its zeros (0, and N on) are never written
+            z[1:n_cells] = self._buffer.latest
             full = np.empty(n_cells + 1)
             full[0] = full[n_cells] = 0.0
-            np.multiply(np.fft.rfft(z)[1:n_cells].imag, -0.5, out=full[1:n_cells])
+            np.negative(np.fft.rfft(z)[1:n_cells].imag, out=full[1:n_cells])
             self._full = full
         return self._full
 
     def _transform(self, z: np.ndarray) -> np.ndarray:
-        """Sine coefficients (2/N)·DST-I of the rows whose odd extensions are z."""
+        """Sine coefficients (2/N)·DST-I of the rows whose zero-padded rows are z."""
         if z.ndim == 2 and self.cfg.n_cells > _BATCH_CELLS:
             return np.array([self._transform(row) for row in z])
-        return dst1_of_odd(z, self._analysis)
+        return dst1_of_padded(z, self._analysis)
 
     @property
     def history_nbytes(self) -> int:
@@ -337,7 +340,7 @@ class PlantCore:
         else:
             z = np.zeros((rows, 2 * n_cells))
         for r, x in past:
-            load = odd_extension(a3 * mass_matvec(self._history(x), self.dx))
+            load = padded(a3 * mass_matvec(self._history(x), self.dx))
             # Stage 2j + 1 belongs to row 2j; stage 2j to row 2j (as s0) and 2j − 1 (as s1).
             for target in (r - 1,) if r % 2 else (r, r - 1):
                 if 0 <= target < rows:
@@ -432,8 +435,10 @@ class PlantCore:
         full = self._nodal()
         if self._per_state is None:
             c = self._buffer.latest
-            norm2 = float(np.einsum("k,k,k->", self._norm_weights, c, c))
-            profile = probe_field(full, self.dx, self.profile_x)[0]
+            norm2 = float(np.dot(self._norm_weights * c, c))
+            # w_h at the profile points, as probe_field computes it.
+            wj = full[self._profile_j]
+            profile = wj + self._profile_f * (full[self._profile_j1] - wj)
             self._per_state = (np.cumsum(full), math.sqrt(max(0.0, norm2)), profile)
         sums, w_norm, w_profile = self._per_state
         eps, n = self.cfg.eps, self.cfg.n_agents

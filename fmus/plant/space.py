@@ -11,7 +11,7 @@ The sine vectors v_k(j) = sin(πjk/N), k = 1..n, are eigenvectors of both P1 mat
     S v_k = σ_k v_k,  σ_k = 2/dx·(1 − cos(πk/N)),     S = 1/dx·tridiag(−1, 2, −1)
 
 and V = [v_1 … v_n] is symmetric with V² = (N/2)·I. So w = V c ("synthesis", a DST-I) and
-c = (2/N)·V w ("analysis"), each O(N log N) with numpy's real FFT of the odd extension.
+c = (2/N)·V w ("analysis"), each O(N log N) with numpy's real FFT of the zero-padded rows.
 """
 
 from __future__ import annotations
@@ -32,22 +32,21 @@ def hat_antiderivative(s: np.ndarray) -> np.ndarray:
 
 
 # -- the sine transform -------------------------------------------------------------------------
-def odd_extension(x: np.ndarray) -> np.ndarray:
-    """Rows z of length 2N with z_j = x_j, z_{2N−j} = −x_j (j = 1..N−1) and z_0 = z_N = 0."""
+def padded(x: np.ndarray) -> np.ndarray:
+    """Rows z of length 2N with z_j = x_j (j = 1..N−1) and zeros elsewhere (`dst1_of_padded`)."""
     n = x.shape[-1]
     z = np.zeros((*x.shape[:-1], 2 * (n + 1)))
     z[..., 1 : n + 1] = x
-    z[..., n + 2 :] = -x[..., ::-1]
     return z
 
 
-def dst1_of_odd(z: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """scale·DST-I of the rows whose odd extensions are z (`odd_extension`): k = 1..N−1.
+def dst1_of_padded(z: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """scale·DST-I of the rows x whose zero-padded rows of length 2N are z (`padded`): k = 1..N−1.
 
-    FFT(z)_k = −2i Σ_j x_j sin(πjk/N), so y_k = −Im FFT(z)_k / 2.
+    FFT(z)_k = Σ_j x_j e^{−iπjk/N}, so y_k = Σ_j x_j sin(πjk/N) = −Im FFT(z)_k.
     """
     big_n = z.shape[-1] // 2
-    return np.fft.rfft(z)[..., 1:big_n].imag * (-0.5 * scale)
+    return np.fft.rfft(z)[..., 1:big_n].imag * -scale
 
 
 def dst1(x: np.ndarray) -> np.ndarray:
@@ -55,7 +54,7 @@ def dst1(x: np.ndarray) -> np.ndarray:
 
     (scipy.fft.dst(x, type=1) is 2·y.) Its own inverse up to the factor 2/(n+1).
     """
-    return dst1_of_odd(odd_extension(np.asarray(x, dtype=float)))
+    return dst1_of_padded(padded(np.asarray(x, dtype=float)))
 
 
 #: What an internal step costs at a slow transform length (2·n_cells with a prime factor p,
@@ -97,9 +96,6 @@ def sine_eigenvalues(n_cells: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 # -- the box --------------------------------------------------------------------------------
-_EDGE_SIGNS = np.array((1.0, -1.0))  # the weight of a box's edges θ + ε and θ − ε
-
-
 def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np.ndarray]:
     """Exact g_j = ∫_{θ−ε}^{θ+ε} φ_j dx as (first unknown index, values); zero outside [0, l]."""
     a, b = theta - eps, theta + eps
@@ -112,6 +108,14 @@ def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np
     return j_lo - 1, vals
 
 
+@functools.lru_cache(maxsize=8)
+def _window(span: int) -> np.ndarray:
+    """0, 1, …, span − 1 (read-only): the nodes of a box's window from its first one."""
+    out = np.arange(float(span))
+    out.flags.writeable = False
+    return out
+
+
 def box_drive(
     theta: np.ndarray,
     u: np.ndarray,
@@ -121,37 +125,43 @@ def box_drive(
     dx: float,
     n_cells: int,
 ) -> np.ndarray:
-    """Odd extensions (n_rows, 2N) of the drive rows D_r = Σ_{s: row[s] = r} Σ_i u[s, i]·g(θ[s, i]).
+    """Zero-padded rows (n_rows, 2N) of the drives D_r = Σ_{s: row[s] = r} Σ_i u[s, i]·g(θ[s, i]).
 
-    g(θ) is the exact P1 box load, g_j = ∫_{θ−ε}^{θ+ε} φ_j dx. Each box edge e (weight ω = +u at
-    θ + ε, −u at θ − ε; e clipped to [0, l], where it acts the same on the interior nodes)
-    contributes ω·dx·C((e − x_j)/dx) (`hat_antiderivative`): ω·dx at every node left of its
-    cell j_e = ⌊e/dx⌋, ω·dx·(1/2 + f − f²/2) at j_e and ω·dx·f²/2 at j_e + 1 (f = e/dx − j_e),
-    nothing to its right. The weights of a box sum to zero, so the "left of" parts are the
-    cumsum of −ω placed at j_e, and the local parts are the cumsum of their differences placed
-    at j_e, j_e + 1, j_e + 2. Every row thus costs one scatter and one cumsum, O(N) plus O(1)
-    per box, however wide and however many the boxes. Terms that share a row index are summed.
+    g(θ) is the exact P1 box load, g_j = ∫_{θ−ε}^{θ+ε} φ_j dx = dx·(C((b − x_j)/dx) −
+    C((a − x_j)/dx)) with a, b = θ ∓ ε (`hat_antiderivative`; its constant cancels in the
+    difference). A box touches the nodes ⌊a/dx⌋ … ⌊a/dx⌋ + span − 1 alone (span = ⌈2ε/dx⌉ + 3),
+    so every box gets that window at once, and one bincount sums the windows into their rows:
+    O(span) per box, whatever n_cells. Only the interior nodes 1..N−1 are unknowns: the others
+    (the box partly or wholly beyond an end) are dropped. Terms that share a row are summed.
     """
-    width = n_cells + 3  # nodes 0..N + 2: the end nodes and beyond are no unknowns
-    # Edges θ ± ε in cells, clipped to [0, N]: j_e = N only at e = l, where f = 0.
-    e = theta[..., None] * (1.0 / dx) + np.array((eps / dx, -eps / dx))
-    e = np.minimum(np.maximum(e, 0.0), n_cells)
-    je = np.floor(e)
-    f = e - je
-    w = u[..., None] * _EDGE_SIGNS
-    far = w * (0.5 * f * f)  # at j_e + 1
-    near = w * (0.5 + f) - far  # at j_e
-    at = je.astype(np.int64) + (row * width)[:, None, None]
-    idx = np.concatenate((at, at + 1, at + 2), axis=None)
-    weights = np.concatenate((near - w, far - near, -far), axis=None)
-    g = np.bincount(idx, weights=weights, minlength=n_rows * width).reshape(n_rows, width)
-    g = g.cumsum(axis=1)
-    z = np.empty((n_rows, 2 * n_cells))
-    z[:, 0] = 0.0
-    np.multiply(g[:, 1:n_cells], dx, out=z[:, 1:n_cells])
-    z[:, n_cells] = 0.0
-    np.multiply(g[:, n_cells - 1 : 0 : -1], -dx, out=z[:, n_cells + 1 :])
-    return z
+    length = 2 * n_cells
+    half = eps / dx
+    span = math.ceil(2.0 * half) + 3
+    margin = span + 1  # nodes from −margin on land in the row's own left margin
+    width = margin + max(length, n_cells + span + 3)
+    window = _window(span)
+    # The box's left edge in cells; a box wholly beyond an end stays wholly beyond it (np.clip
+    # costs several times np.maximum + np.minimum on arrays this small).
+    a = theta * (1.0 / dx)
+    a -= half
+    np.maximum(a, -2.0 * half - 2.0, out=a)
+    np.minimum(a, n_cells + 1.0, out=a)
+    first = np.floor(a)
+    sa = (a - first)[..., None] - window  # (a − x_j)/dx on the window
+    sb = sa + 2.0 * half
+    for s in (sa, sb):  # C(s) − 1/2 = s·(1 − |s|/2) on [−1, 1]
+        np.maximum(s, -1.0, out=s)
+        np.minimum(s, 1.0, out=s)
+        s *= 1.0 - 0.5 * np.abs(s)
+    sb -= sa
+    sb *= (u * dx)[..., None]
+    first += (row * width + margin)[:, None]
+    at = first.astype(np.int64)[..., None] + window.astype(np.int64)
+    g = np.bincount(at.ravel(), weights=sb.ravel(), minlength=n_rows * width)
+    g = g.reshape(n_rows, width)[:, margin : margin + length]
+    g[:, 0] = 0.0  # the end nodes and beyond are no unknowns
+    g[:, n_cells : n_cells + span + 2] = 0.0
+    return g
 
 
 def point_values(w: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from fmus.plant.space import (
     dst1,
     mass_and_stiffness,
     mass_matvec,
-    odd_extension,
+    padded,
     point_values,
     probe_field,
     sine_eigenvalues,
@@ -75,7 +75,7 @@ def test_batched_drive_equals_the_boxes_one_by_one(n_cells):
         u = rng.normal(size=(4, 3))
         row = np.array([0, 0, 1, 2])
         got = box_drive(theta, u, row, 3, eps, dx, n_cells)
-        ref = odd_extension(reference_drive(theta, u, row, 3, eps, dx, n_cells))
+        ref = padded(reference_drive(theta, u, row, 3, eps, dx, n_cells))
         # Rounding only, on the scale of the summed edge steps dx·Σ|u|.
         assert np.max(np.abs(got - ref)) < 1e-14 * dx * np.abs(u).sum()
 
