@@ -30,14 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from fmus.agents.laws import (
     config_arrays,
-    feedback,
-    field_force,
+    feedback_and_field,
     field_force_coefficients,
     total_force,
 )
@@ -56,8 +55,7 @@ _TERMS = 26
 _MAX_EVENTS = 64
 
 
-@dataclass(frozen=True)
-class AgentsOutputs:
+class AgentsOutputs(NamedTuple):
     """θ, θ', u and f at the current time and inputs."""
 
     theta: np.ndarray
@@ -478,11 +476,11 @@ class AgentsCore:
     def outputs(self, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray) -> AgentsOutputs:
         """θ, θ', u = −Γy over N_i and f, from the current state and the given inputs."""
         y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
-        field = field_force(self.cfg, self.theta, y, w_minus, w_plus)
+        u, field = feedback_and_field(self.cfg, self.theta, y, w_minus, w_plus)
         return AgentsOutputs(
             theta=self.theta.copy(),
             theta_dot=self.theta_dot.copy(),
-            u=feedback(self.cfg, self.theta, y),
+            u=u,
             f=total_force(self.cfg, field, self.theta, self.theta_dot),
         )
 

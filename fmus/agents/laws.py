@@ -78,7 +78,8 @@ Coefficients = tuple[np.ndarray, np.ndarray, np.ndarray]
 Pair = tuple[np.ndarray, np.ndarray]
 #: (ẏ, ẇ−, ẇ+)
 Rates = tuple[np.ndarray, np.ndarray, np.ndarray]
-#: (cfg, θ, y, (w−, w+), (ẏ, ẇ−, ẇ+) or None) → (F0, F1, F2); rates None: F0 alone is wanted.
+#: (cfg, θ, y, (w−, w+), (ẏ, ẇ−, ẇ+) or None[, readings]) → (F0, F1, F2); rates None: F0 alone
+#: is wanted; readings: network_sum(cfg, θ, y) when the caller has it.
 FieldLaw = Callable[..., Coefficients]
 
 
@@ -114,10 +115,15 @@ def _networked(sign: float) -> FieldLaw:
     networked readings; both factors are linear in s, so F is quadratic."""
 
     def field(
-        cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w: Pair, rates: Rates | None = None
+        cfg: AgentsConfig,
+        theta: np.ndarray,
+        y: np.ndarray,
+        w: Pair,
+        rates: Rates | None = None,
+        readings: np.ndarray | None = None,
     ) -> Any:
         g = sign * (w[1] - w[0])
-        s0 = network_sum(cfg, theta, y)
+        s0 = network_sum(cfg, theta, y) if readings is None else readings
         if rates is None:
             return -cfg.p * g * s0, None, None
         y_rate, wm_rate, wp_rate = rates
@@ -132,7 +138,12 @@ def _corollary(sign: float) -> FieldLaw:
     """corollary1 (sign +1): F = −p r ε (w+² − w−²); as printed (−1): (w−² − w+²)."""
 
     def field(
-        cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w: Pair, rates: Rates | None = None
+        cfg: AgentsConfig,
+        theta: np.ndarray,
+        y: np.ndarray,
+        w: Pair,
+        rates: Rates | None = None,
+        readings: np.ndarray | None = None,
     ) -> Any:
         c = -sign * cfg.p * config_arrays(cfg).r * cfg.eps
         a, b = w[1], w[0]
@@ -161,6 +172,20 @@ def feedback(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
     if not cfg.guidance.actuates:
         return np.zeros_like(y)
     return -network_sum(cfg, theta, y)
+
+
+def feedback_and_field(
+    cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(`feedback`, `field_force`) with the network readings formed once (bit for bit the
+    same)."""
+    law = cfg.guidance
+    if not law.actuates:
+        return np.zeros_like(y), field_force(cfg, theta, y, w_minus, w_plus)
+    readings = network_sum(cfg, theta, y)
+    if law.field is None:
+        return -readings, np.zeros_like(y)
+    return -readings, law.field(cfg, theta, y, (w_minus, w_plus), None, readings)[0]
 
 
 def field_force(

@@ -66,8 +66,7 @@ class AgentsModel(Model):
         return self.block("y"), self.block("w_minus"), self.block("w_plus")
 
     def compute_outputs(self) -> Mapping[str, Any]:
-        out = self.ensure_core().outputs(*self._inputs())
-        return {"theta": out.theta, "theta_dot": out.theta_dot, "u": out.u, "f": out.f}
+        return self.ensure_core().outputs(*self._inputs())._asdict()  # named as the outputs
 
     def internal_steps(self, h: float) -> float:
         """The check intervals of advance(): ⌈h/dt_max⌉, or more where a stiff vehicle needs

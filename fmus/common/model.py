@@ -235,6 +235,8 @@ class _Access:
     feedthrough: bool = False
     #: choices or choice codes in the block (they set each other)
     choices: frozenset[str] = frozenset()
+    #: the first element in the block that accepts no input derivative, or None
+    no_rate: str | None = None
 
 
 class Model(ABC):
@@ -303,6 +305,11 @@ class Model(ABC):
             e for e in self.layout.elements if e.var.causality == "input" and e.var.type == "Real"
         ]
         self._output_slots = np.array([e.slot for e in outs], dtype=np.int64)
+        # The outputs as one view where their slots are consecutive (the finiteness check
+        # reads it without gathering them).
+        lo = int(self._output_slots.min()) if outs else 0
+        consecutive = np.array_equal(self._output_slots, np.arange(lo, lo + len(outs)))
+        self._output_values = self.reals[lo : lo + len(outs)] if consecutive else None
         self._output_slices = {
             v.name: self.layout.blocks[v.name][1] for v in self.variables if v.causality == "output"
         }
@@ -462,6 +469,14 @@ class Model(ABC):
             inputs,
             bool(inputs & self.feedthrough),
             choices,
+            next(
+                (
+                    e.name
+                    for e, ok in zip(elements, self._accepts_rate[slots], strict=True)
+                    if not ok
+                ),
+                None,
+            ),
         )
         if len(self._access) >= 256:  # the oldest goes: one-off keys never crowd out the hot ones
             self._access.pop(next(iter(self._access)))
@@ -543,10 +558,10 @@ class Model(ABC):
     def set_real_input_derivatives(self, vrs: Any, values: Any) -> None:
         """First time derivatives of Real inputs, for the next step only."""
         access = self._resolve(vrs, _REAL)
-        ok = self._accepts_rate[access.slots]
-        if not ok.all():
-            e = self.layout.elements[int(np.asarray(vrs)[~ok][0])]
-            raise InputError(e.name, "cannot be interpolated: no input derivative is accepted")
+        if access.no_rate is not None:
+            raise InputError(
+                access.no_rate, "cannot be interpolated: no input derivative is accepted"
+            )
         self.rates[access.slots] = values
 
     def get_integer(self, vrs: Any) -> np.ndarray:
@@ -633,7 +648,8 @@ class Model(ABC):
         reals, slices = self.reals, self._output_slices
         for base, values in self.compute_outputs().items():
             reals[slices[base]] = values
-        if not np.isfinite(reals[self._output_slots]).all():
+        outs = self._output_values
+        if not np.isfinite(reals[self._output_slots] if outs is None else outs).all():
             self._fresh = False
             raise self._overflow()
         self._fresh = True

@@ -158,14 +158,7 @@ class PlantModel(Model):
         if self._positions_stale:
             self.warnings.extend(core.set_positions(self.block("theta")))
             self._positions_stale = False
-        out = core.outputs()
-        return {
-            "y": out.y,
-            "w_minus": out.w_minus,
-            "w_plus": out.w_plus,
-            "w_norm": out.w_norm,
-            "w_profile": out.w_profile,
-        }
+        return core.outputs()._asdict()  # the fields are named as the outputs
 
     def advance(self, t: float, h: float) -> None:
         u_rate = self._u_rate
