@@ -201,17 +201,21 @@ class HistoryBuffer:
         """The row at time t by linear interpolation (clamped to the stored range); a new
         array, or a view of a stored row when t hits it (or is clamped to it)."""
         i = self._locate(t)
+        fields = self._fields
         if i < 0:
-            return self._fields[self._start]
+            return fields[self._start]
         if i >= self._count - 1:
             return self.latest
-        k0, k1 = self._phys(i), self._phys(i + 1)
-        t0 = self._times[k0]
+        cap = fields.shape[0]
+        k0 = (self._start + i) % cap
+        k1 = (k0 + 1) % cap
+        times = self._times
+        t0 = times[k0]
         if t == t0:
-            return self._fields[k0]
-        s = (t - t0) / (self._times[k1] - t0)
-        a = self._fields[k0]
-        return a + s * (self._fields[k1] - a)
+            return fields[k0]
+        s = (t - t0) / (times[k1] - t0)
+        a = fields[k0]
+        return a + s * (fields[k1] - a)
 
     def restore(self, times: np.ndarray, fields: np.ndarray) -> None:
         """Replace the contents by `fields` at `times` (oldest first), keeping the capacity."""

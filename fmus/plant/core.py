@@ -363,11 +363,21 @@ class PlantCore:
             c1 += st.q * known[1]
         if td[0] is None and td[1] is None and td[2] is None:
             return c1
-        needs_future = any(x is not None and x > s0 for x in td[1:])
-        c_end = self._extrapolate(s1) if needs_future else None
-        for _ in range(2 if needs_future else 1):
+        x0, xg, x1 = td
+        if not ((xg is not None and xg > s0) or (x1 is not None and x1 > s0)):
+            # The common case: every delayed time is in the stored past.
+            at = self._buffer.at
+            d0 = None if x0 is None else at(x0)
+            dg = None if xg is None else at(xg)
+            if d0 is not None or dg is not None:
+                c1 += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
+            if x1 is not None:
+                c1 += st.qa * at(x1)
+            return c1
+        c_end = self._extrapolate(s1)
+        for _ in range(2):
             d0, dg, d1 = (None if x is None else self._delayed(x, s0, s1, c_end) for x in td)
-            c_end = c1.copy() if needs_future else c1
+            c_end = c1.copy()
             if d0 is not None or dg is not None:
                 c_end += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
             if d1 is not None:
