@@ -430,7 +430,7 @@ def advance(
     lo, hi = cfg.eps, cfg.l - cfg.eps
     vehicles: dict[int, _Vehicle] = {}
     for _ in range(n_sub):
-        end = np.einsum("nij,nj->ni", prop, z)
+        end = np.matmul(prop, z[:, :, None])[:, :, 0]
         special = bool(regime.any())
         if special:
             _regime_ends(cfg, z, end, regime, delta)

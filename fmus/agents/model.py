@@ -5,15 +5,12 @@ Size: n agents, fixed at build time.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
-from fmus.agents.core import AgentsCore, fastest_vehicle, interval_count
+from fmus.agents.core import AgentsCore, AgentsOutputs, fastest_vehicle, interval_count
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
 from fmus.common.model import Dep, Model, Var, params
 from fmus.common.steps import step_count
-
-if TYPE_CHECKING:
-    from collections.abc import Mapping
 
 _AGENT = ("n",)
 _FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))
@@ -65,8 +62,8 @@ class AgentsModel(Model):
     def _inputs(self) -> tuple[Any, Any, Any]:
         return self.block("y"), self.block("w_minus"), self.block("w_plus")
 
-    def compute_outputs(self) -> Mapping[str, Any]:
-        return self.ensure_core().outputs(*self._inputs())._asdict()  # named as the outputs
+    def compute_outputs(self) -> AgentsOutputs:
+        return self.ensure_core().outputs(*self._inputs())  # fields named as the outputs
 
     def internal_steps(self, h: float) -> float:
         """The check intervals of advance(): ⌈h/dt_max⌉, or more where a stiff vehicle needs

@@ -314,6 +314,7 @@ class Model(ABC):
             v.name: self.layout.blocks[v.name][1] for v in self.variables if v.causality == "output"
         }
         self._output_names = [e.name for e in outs]
+        self._field_slices: dict[tuple[str, ...], list[slice]] = {}
         self._input_slots = np.array([e.slot for e in ins], dtype=np.int64)
         self._input_names = [e.name for e in ins]
         params = [e for e in self.layout.elements if e.var.causality == "parameter"]
@@ -645,9 +646,18 @@ class Model(ABC):
 
     def _refresh(self) -> None:
         self.ensure_core()
-        reals, slices = self.reals, self._output_slices
-        for base, values in self.compute_outputs().items():
-            reals[slices[base]] = values
+        reals, out = self.reals, self.compute_outputs()
+        fields = getattr(out, "_fields", None)
+        if fields is None:
+            slices = self._output_slices
+            for base, values in out.items():
+                reals[slices[base]] = values
+        else:  # a NamedTuple of the outputs: their slices in its field order, found once
+            order = self._field_slices.get(fields)
+            if order is None:
+                order = self._field_slices[fields] = [self._output_slices[f] for f in fields]
+            for sl, values in zip(order, out, strict=True):
+                reals[sl] = values
         outs = self._output_values
         if not np.isfinite(reals[self._output_slots] if outs is None else outs).all():
             self._fresh = False
@@ -881,8 +891,9 @@ class Model(ABC):
         """Build the numerics core from the parameters (ConfigError names a bad one)."""
 
     @abstractmethod
-    def compute_outputs(self) -> Mapping[str, Any]:
-        """{output base: values} at the current time and inputs."""
+    def compute_outputs(self) -> Any:
+        """{output base: values} at the current time and inputs: a Mapping, or a NamedTuple
+        whose fields are output bases."""
 
     @abstractmethod
     def advance(self, t: float, h: float) -> None:

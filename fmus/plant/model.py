@@ -14,7 +14,7 @@ from fmus.common.model import Dep, Model, Var, params
 from fmus.common.paper import paper_positions
 from fmus.common.steps import step_count
 from fmus.plant.config import PlantConfig, history_nbytes
-from fmus.plant.core import PlantCore
+from fmus.plant.core import PlantCore, PlantOutputs
 from fmus.plant.history import TableHistory
 from fmus.plant.params import PLANT_PARAMETERS, plant_config
 from fmus.plant.space import step_weight
@@ -153,12 +153,12 @@ class PlantModel(Model):
             self._positions_stale = True
 
     # -- outputs: at the boxes' current positions -------------------------------------------------
-    def compute_outputs(self) -> Mapping[str, Any]:
+    def compute_outputs(self) -> PlantOutputs:
         core = self.ensure_core()
         if self._positions_stale:
             self.warnings.extend(core.set_positions(self.block("theta")))
             self._positions_stale = False
-        return core.outputs()._asdict()  # the fields are named as the outputs
+        return core.outputs()  # a NamedTuple whose fields are named as the outputs
 
     def advance(self, t: float, h: float) -> None:
         u_rate = self._u_rate

@@ -9,6 +9,7 @@ inputs it depends on), then groups consecutive connections between the same two 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -182,8 +183,15 @@ class Coupling:
         )
 
     def into(self, slave: str) -> tuple[Link, ...]:
-        """The links whose destination is `slave`."""
-        return tuple(k for k in self.links if k.dst == slave)
+        """The links whose destination is `slave` (found once per slave: asked every step)."""
+        found = self._into.get(slave)
+        if found is None:
+            found = self._into[slave] = tuple(k for k in self.links if k.dst == slave)
+        return found
+
+    @functools.cached_property
+    def _into(self) -> dict[str, tuple[Link, ...]]:
+        return {}
 
     def element_connections(self) -> list[tuple[str, str, str, str]]:
         """Every connection per element: (src, src name, dst, dst name), in exchange order."""
