@@ -88,12 +88,13 @@ class _Stages:
 
     eliminated into c1 = P·c0 + Q·(F0 + Fγ) + q·F1 with P = r·(BA·p − BB), Q = BA·r·q.
     F = K + a3·μ·c_d splits into the known transforms K and the delayed coefficients c_d,
-    so Qa = a3·μ·Q and qa = a3·μ·q.
+    so Qa = a3·μ·Q and qa = a3·μ·q. K = −(2/N)·S with S the raw spectrum of the drive rows
+    (`_drive_spectrum`), so Qd = −(2/N)·Q and qd = −(2/N)·q multiply S directly.
     """
 
     P: np.ndarray
-    Q: np.ndarray
-    q: np.ndarray
+    Qd: np.ndarray  # Q and q times the analysis scale −2/N of the raw drive spectrum
+    qd: np.ndarray
     Qa: np.ndarray
     qa: np.ndarray
     offsets: np.ndarray  # stage offsets from t: s0, s0 + γ·dt, s1, …, h
@@ -124,6 +125,10 @@ class PlantCore:
         self._buffer.push(self.t0, self._transform(padded(self._history(self.t0))))
         self._full: np.ndarray | None = None
         self._padded = np.zeros(2 * cfg.n_cells)
+        self._nodal_spectrum = np.empty(cfg.n_cells + 1, dtype=complex)
+        self._full_buffer = np.zeros(cfg.n_cells + 1)
+        #: the forward transforms' output, by number of rows (reused every step)
+        self._spectra: dict[int, np.ndarray] = {}
         self._zeros = np.zeros(cfg.n_agents)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
@@ -146,7 +151,8 @@ class PlantCore:
 
     @property
     def field(self) -> np.ndarray:
-        """Current interior nodal values w(t, x_j) (a view; do not modify)."""
+        """Current interior nodal values w(t, x_j) (a view of a buffer the next state reuses:
+        copy it to keep it; do not modify)."""
         return self._nodal()[1:-1]
 
     def _nodal(self) -> np.ndarray:
@@ -155,9 +161,10 @@ class PlantCore:
             n_cells = self.cfg.n_cells
             z = self._padded  # its zeros (0, and N on) are never written
             z[1:n_cells] = self._buffer.latest
-            full = np.empty(n_cells + 1)
-            full[0] = full[n_cells] = 0.0
-            np.negative(np.fft.rfft(z)[1:n_cells].imag, out=full[1:n_cells])
+            # Into the same buffers every time (they stay in the caches); the ends stay 0.
+            full = self._full_buffer
+            spectrum = np.fft.rfft(z, out=self._nodal_spectrum)
+            np.negative(spectrum[1:n_cells].imag, out=full[1:n_cells])
             self._full = full
         return self._full
 
@@ -305,10 +312,10 @@ class PlantCore:
         `ins` holds the rows θ, θ', u, u̇ of the step. Returns (td, known). td[r] = s_r − τ(s_r)
         where the delayed term comes from the stored coefficients (None where there is none to
         read: a3 = 0, or s_r − τ(s_r) ≤ t0, when the history φ is used instead).
-        known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1) for internal step j, where K
-        is the transformed box drive plus a3·M·φ(s − τ(s)): the two stage-0 rows are summed
-        before the transform, which is linear, so a step costs two transforms (known is None
-        when every row is zero). The box drive of all stages is built at once and summed into
+        known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1) for internal step j, as raw
+        spectra (`_drive_spectrum`), where K is the transformed box drive plus a3·M·φ(s − τ(s)):
+        the two stage-0 rows are summed before the transform, which is linear, so a step costs
+        two transforms (known is None when every row is zero). The box drive of all stages is built at once and summed into
         those rows in the scatter itself.
         """
         a3, t0, delay = self.cfg.a3, self.t0, self.cfg.delay
@@ -345,7 +352,21 @@ class PlantCore:
             for target in (r - 1,) if r % 2 else (r, r - 1):
                 if 0 <= target < rows:
                     z[target] += load
-        return td, self._transform(z)
+        return td, self._drive_spectrum(z)
+
+    def _drive_spectrum(self, z: np.ndarray) -> np.ndarray:
+        """−DST-I of the zero-padded rows z unscaled, as a view into a buffer reused every
+        step: the stage factors Qd, qd carry the analysis scale −2/N."""
+        rows, n_cells = z.shape[0], self.cfg.n_cells
+        spectrum = self._spectra.get(rows)
+        if spectrum is None:
+            spectrum = self._spectra[rows] = np.empty((rows, n_cells + 1), dtype=complex)
+        if n_cells > _BATCH_CELLS:
+            for r in range(rows):
+                np.fft.rfft(z[r], out=spectrum[r])
+        else:
+            np.fft.rfft(z, out=spectrum)
+        return spectrum[:, 1:n_cells].imag
 
     def _tr_bdf2(
         self,
@@ -359,8 +380,8 @@ class PlantCore:
         s0, s1 = times[0], times[2]
         c1 = st.P * c0
         if known is not None:
-            c1 += st.Q * known[0]
-            c1 += st.q * known[1]
+            c1 += st.Qd * known[0]
+            c1 += st.qd * known[1]
         if td[0] is None and td[1] is None and td[2] is None:
             return c1
         x0, xg, x1 = td
@@ -428,8 +449,8 @@ class PlantCore:
             uses = np.stack((2 * j, 2 * j + 1, 2 * j + 2), axis=1).ravel()
             st = _Stages(
                 P=r * (_BDF_A * p - _BDF_B),
-                Q=big_q,
-                q=q,
+                Qd=-self._analysis * big_q,
+                qd=-self._analysis * q,
                 Qa=a3mu * big_q,
                 qa=a3mu * q,
                 offsets=offsets,
