@@ -425,17 +425,24 @@ def advance(
     prop = _propagator(cfg, delta)
     # z = (θ, θ', F, F', F'') per vehicle, with F'' = 2·F2.
     z = np.array((theta, theta_dot, coef[0], coef[1], 2.0 * coef[2])).T
-    regime = _initial_regimes(cfg, z, hit)
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
     lo, hi = cfg.eps, cfg.l - cfg.eps
+    # The common case, without limits and strictly inside the walls, needs no regimes.
+    free = not limited and lo < theta.min() and theta.max() < hi
+    regime = None if free else _initial_regimes(cfg, z, hit)
     vehicles: dict[int, _Vehicle] = {}
     for _ in range(n_sub):
         end = np.matmul(prop, z[:, :, None])[:, :, 0]
-        special = bool(regime.any())
-        if special:
+        if free:
+            if lo < end[:, 0].min() and end[:, 0].max() < hi:
+                z = end  # every vehicle free and strictly inside the walls
+                continue
+            free, regime = False, np.zeros(n, dtype=np.int64)
+        assert regime is not None
+        if regime.any():
             _regime_ends(cfg, z, end, regime, delta)
         elif not limited and ((end[:, 0] - lo) * (hi - end[:, 0])).min() > 0.0:
-            z = end  # the common case: every vehicle free and strictly inside the walls
+            z = end
             continue
         bad = _flagged(cfg, end, regime)
         for i in np.flatnonzero(bad).tolist():

@@ -107,21 +107,33 @@ class GaussSeidel:
     def __init__(self, interpolate: bool = True) -> None:
         self.interpolate = interpolate
 
+    def plan(self, execution: Execution) -> tuple[tuple[Slave, tuple[Any, ...]], ...]:
+        """Each slave in order with what its inputs get before it steps, (move, link) pairs:
+        the same every step, so made once per execution."""
+        plan = execution.plans.get(self)
+        if plan is None:
+            stepped: set[str] = set()
+            out = []
+            for name in execution.coupling.order:
+                slave = execution.slaves[name]
+                interpolate = self.interpolate and slave.can_interpolate
+                moves: list[tuple[Any, Link]] = []
+                for link in execution.coupling.into(name):
+                    if link.src in stepped:
+                        ramp = interpolate and link.derivative
+                        moves.append((execution.ramp if ramp else execution.transfer, link))
+                    elif interpolate and link.derivative:
+                        moves.append((execution.extrapolate, link))
+                out.append((slave, tuple(moves)))
+                stepped.add(name)
+            plan = execution.plans[self] = tuple(out)
+        return plan
+
     def step(self, execution: Execution, t: float, h: float) -> None:
-        stepped: set[str] = set()
-        for name in execution.coupling.order:
-            slave = execution.slaves[name]
-            interpolate = self.interpolate and slave.can_interpolate
-            for link in execution.coupling.into(name):
-                if link.src in stepped:
-                    if interpolate and link.derivative:
-                        execution.ramp(link)
-                    else:
-                        execution.transfer(link)
-                elif interpolate and link.derivative:
-                    execution.extrapolate(link)
+        for slave, moves in self.plan(execution):
+            for move, link in moves:
+                move(link)
             slave.do_step(t, h)
-            stepped.add(name)
         execution.exchange()
 
 
@@ -180,6 +192,8 @@ class Execution:
     #: what is read of each slave after every exchange (what the observers record): read in
     #: the exchange's own get from that slave where nothing set later can change it
     watched: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    #: what an algorithm prepares once per execution (GaussSeidel.plan), by algorithm
+    plans: dict[Any, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.coupling = self.coupling.fresh()
