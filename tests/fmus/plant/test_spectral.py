@@ -62,16 +62,21 @@ def reference_drive(theta, u, row, n_rows, eps, dx, n_cells):
     return out
 
 
-@pytest.mark.parametrize("n_cells", [29, 40, 41, 200])
-def test_batched_drive_equals_the_boxes_one_by_one(n_cells):
-    """Boxes anywhere, also across and beyond both ends, overlapping, and summed into rows."""
+@pytest.mark.parametrize(
+    ("n_cells", "eps"), [(29, 0.035), (40, 0.035), (41, 0.035), (200, 0.035), (3, 0.4), (7, 0.3)]
+)
+def test_batched_drive_equals_the_boxes_one_by_one(n_cells, eps):
+    """Boxes anywhere, also across and beyond both ends, overlapping, and summed into rows;
+    boxes wider than the domain's cells too."""
     rng = np.random.default_rng(n_cells)
-    eps, dx = 0.035, 1.0 / n_cells
+    dx = 1.0 / n_cells
     for trial in range(100):
         theta = rng.uniform(-0.1, 1.1, (4, 3))
         if trial % 4 == 0:  # edges exactly on the ends and on nodes
             theta[0] = (0.0, 1.0, eps)
             theta[1] = (1.0 - eps, 5 * dx + eps, 0.5)
+        if trial % 4 == 1:  # far beyond the ends (wholly outside: no load)
+            theta[2] = (-1e300, 1e300, -3.0)
         u = rng.normal(size=(4, 3))
         row = np.array([0, 0, 1, 2])
         got = box_drive(theta, u, row, 3, eps, dx, n_cells)
