@@ -58,11 +58,12 @@ sysdeps:
 test: fmus lint sysdeps cofmupy
 	$(BIN)/python -m pytest
 
-bench: fmus
+bench: fmus sysdeps
 	$(BIN)/python benchmarks/plant_step_cost.py
 	$(BIN)/python benchmarks/agents_step_cost.py
 	$(BIN)/python benchmarks/accuracy_study.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/cosim_vs_direct.py
+	$(BIN)/python benchmarks/instruction_cost.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/sweep_speedup.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/runtime_memory.py --fmus $(FMUDIR)
 	$(BIN)/python benchmarks/step_control.py --fmus $(FMUDIR)
