@@ -1,7 +1,8 @@
 """The paper's `mobile` case through the FMI master: against its kernel limit, against the
 direct engine, and with 64 agents against 2 — every ratio measured in this one run.
 
-Printed (each time the best of --repeats runs, FMUs extracted once per process):
+Printed (each time the best of --repeats runs, taken in turns with what it is compared with,
+FMUs extracted once per process):
   1. cost / kernel: the FMI master's wall time for the whole case at the defaults over the
      kernel limit, two pre-factored tridiagonal solves per internal plant step
      (`scipy.sparse.linalg.splu(M − (1 − 1/√2)·dt·A).solve` twice, at the same n_cells and
@@ -100,12 +101,15 @@ def main() -> None:
     # 1. The whole run against its kernel limit, measured in turns (the machine's load
     # changes over a run: each side keeps its fastest turn).
     internal = math.ceil(m.step / dt_max - 1e-9)
-    fmi = None
+    fmi = direct_default = None
     kernel_step = math.inf
     for _ in range(args.repeats):
         run = best_run(base, "fmi", fmus, 1)
         fmi = run if fmi is None or run.wall_seconds < fmi.wall_seconds else fmi
         kernel_step = min(kernel_step, time_kernel(n_cells, 200, 3, dt_max=dt_max, h=m.step))
+        run = best_run(base, "direct", None, 1)  # for part 2, in the same turns
+        if direct_default is None or run.wall_seconds < direct_default.wall_seconds:
+            direct_default = run
     assert fmi is not None
     kernel = kernel_step * m.n_steps
     print(
@@ -121,8 +125,15 @@ def main() -> None:
     )
     for cells in dict.fromkeys((n_cells, 2000)):
         case = dataclasses.replace(base, plant={**base.plant, "n_cells": cells})
-        via = fmi if cells == n_cells else best_run(case, "fmi", fmus, args.repeats)
-        direct = best_run(case, "direct", None, args.repeats)
+        # In turns, as above: both engines see the same states of the machine.
+        via = fmi if cells == n_cells else None
+        direct = direct_default if cells == n_cells else None
+        for _ in range(0 if cells == n_cells else args.repeats):
+            run = best_run(case, "fmi", fmus, 1)
+            via = run if via is None or run.wall_seconds < via.wall_seconds else via
+            run = best_run(case, "direct", None, 1)
+            direct = run if direct is None or run.wall_seconds < direct.wall_seconds else direct
+        assert via is not None and direct is not None
         print(
             f"   {cells:>8} {via.wall_seconds:>7.3f} {direct.wall_seconds:>9.3f} "
             f"{via.wall_seconds / direct.wall_seconds:>11.2f} {via.slave_call_seconds:>12.3f} "
