@@ -31,6 +31,7 @@ from fmus.common.steps import step_count
 from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
     box_drive,
+    cell_offsets,
     dst1_of_padded,
     mass_matvec,
     padded,
@@ -112,17 +113,15 @@ class PlantCore:
         self.nodes = np.arange(1, cfg.n_cells) * self.dx
         self.profile_x = np.arange(1, cfg.n_profile + 1) * cfg.l / (cfg.n_profile + 1)
         # The profile points never move: their cells and offsets in them, found once.
-        x = np.minimum(np.maximum(self.profile_x / self.dx, 0.0), cfg.n_cells)
-        self._profile_j = np.minimum(x.astype(np.int64), cfg.n_cells - 1)
+        self._profile_j, self._profile_f = cell_offsets(self.profile_x, self.dx, cfg.n_cells)
         self._profile_j1 = self._profile_j + 1
-        self._profile_f = x - self._profile_j
         self._mu, sigma = sine_eigenvalues(cfg.n_cells, self.dx)
         self._alpha = -cfg.a1 * sigma + cfg.a2 * self._mu
         self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
         self._norm_weights = 0.5 * cfg.n_cells * self._mu  # wᵀMw = Σ (N/2) μ_k c_k²
         self._stages: dict[tuple[float, int], _Stages] = {}
         self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
-        self._buffer.push(self.t0, self._transform(padded(self._history(self.t0))))
+        self._buffer.push(self.t0, dst1_of_padded(padded(self._history(self.t0)), self._analysis))
         self._full: np.ndarray | None = None
         self._padded = np.zeros(2 * cfg.n_cells)
         self._nodal_spectrum = np.empty(cfg.n_cells + 1, dtype=complex)
@@ -167,12 +166,6 @@ class PlantCore:
             np.negative(spectrum[1:n_cells].imag, out=full[1:n_cells])
             self._full = full
         return self._full
-
-    def _transform(self, z: np.ndarray) -> np.ndarray:
-        """Sine coefficients (2/N)·DST-I of the rows whose zero-padded rows are z."""
-        if z.ndim == 2 and self.cfg.n_cells > _BATCH_CELLS:
-            return np.array([self._transform(row) for row in z])
-        return dst1_of_padded(z, self._analysis)
 
     @property
     def history_nbytes(self) -> int:
@@ -315,8 +308,8 @@ class PlantCore:
         known[2j] = K(s0) + K(s0 + γdt) and known[2j + 1] = K(s1) for internal step j, as raw
         spectra (`_drive_spectrum`), where K is the transformed box drive plus a3·M·φ(s − τ(s)):
         the two stage-0 rows are summed before the transform, which is linear, so a step costs
-        two transforms (known is None when every row is zero). The box drive of all stages is built at once and summed into
-        those rows in the scatter itself.
+        two transforms (known is None when every row is zero). The box drive of all stages is
+        built at once and summed into those rows in the scatter itself.
         """
         a3, t0, delay = self.cfg.a3, self.t0, self.cfg.delay
         td: list[float | None] = [None] * len(times)
@@ -403,13 +396,12 @@ class PlantCore:
                 c_end += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
             if d1 is not None:
                 c_end += st.qa * d1
-        assert c_end is not None  # the loop runs at least once
         return c_end
 
-    def _delayed(self, td: float, s0: float, s1: float, c_end: np.ndarray | None) -> np.ndarray:
+    def _delayed(self, td: float, s0: float, s1: float, c_end: np.ndarray) -> np.ndarray:
         """c(td) from the stored coefficients; inside the current step it interpolates towards
         c_end (the predicted, then the corrected end of the step)."""
-        if td <= s0 or c_end is None:
+        if td <= s0:
             return self._buffer.at(td)
         r = (td - s0) / (s1 - s0)
         return (1.0 - r) * self._buffer.latest + r * c_end

@@ -176,6 +176,14 @@ def nodal_interpolation(full: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarr
     return probe_field(full, dx, xs)[0]
 
 
+def cell_offsets(xs: np.ndarray, dx: float, n_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """(j, f): the cell j of each point x (clamped to [0, l]; the last cell holds l) and the
+    offset f = x/dx − j ∈ [0, 1] in it."""
+    x = np.minimum(np.maximum(xs / dx, 0.0), n_cells)
+    j = np.minimum(x.astype(np.int64), n_cells - 1)
+    return j, x - j
+
+
 def probe_field(
     full: np.ndarray,
     dx: float,
@@ -191,10 +199,7 @@ def probe_field(
     sums I_j = ∫_0^{x_j} w_h, ∫_0^x w_h = I_j + dx·f·(w_j + f/2·(w_{j+1} − w_j)). A box reading
     y = ∫_{θ−ε}^{θ+ε} w_h = g(θ)·w is the difference of two such integrals.
     """
-    n_cells = full.size - 1
-    x = np.minimum(np.maximum(xs / dx, 0.0), n_cells)
-    j = np.minimum(x.astype(np.int64), n_cells - 1)
-    f = x - j
+    j, f = cell_offsets(xs, dx, full.size - 1)
     wj = full[j]
     dw = full[j + 1] - wj
     values = wj + f * dw
