@@ -70,10 +70,8 @@ def finite_inputs(key: str, values: object, n: int) -> np.ndarray:
     v = np.asarray(values, dtype=float)
     if v.shape != (n,):
         raise InputError(key, f"has shape {v.shape}, expected ({n},)")
-    if np.isfinite(v).all():  # the usual case, in one pass
-        return v
-    bad = np.flatnonzero(~np.isfinite(v))
-    if bad.size:
-        i = int(bad[0])
+    finite = np.isfinite(v)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
         raise InputError(f"{key}[{i + 1}]", f"= {v[i]} is not finite; the step is refused")
     return v

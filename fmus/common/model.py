@@ -647,17 +647,12 @@ class Model(ABC):
     def _refresh(self) -> None:
         self.ensure_core()
         reals, out = self.reals, self.compute_outputs()
-        fields = getattr(out, "_fields", None)
-        if fields is None:
-            slices = self._output_slices
-            for base, values in out.items():
-                reals[slices[base]] = values
-        else:  # a NamedTuple of the outputs: their slices in its field order, found once
-            order = self._field_slices.get(fields)
-            if order is None:
-                order = self._field_slices[fields] = [self._output_slices[f] for f in fields]
-            for sl, values in zip(order, out, strict=True):
-                reals[sl] = values
+        # The outputs' slices in the NamedTuple's field order, found once.
+        order = self._field_slices.get(out._fields)
+        if order is None:
+            order = self._field_slices[out._fields] = [self._output_slices[f] for f in out._fields]
+        for sl, values in zip(order, out, strict=True):
+            reals[sl] = values
         outs = self._output_values
         if not np.isfinite(reals[self._output_slots] if outs is None else outs).all():
             self._fresh = False
@@ -892,8 +887,8 @@ class Model(ABC):
 
     @abstractmethod
     def compute_outputs(self) -> Any:
-        """{output base: values} at the current time and inputs: a Mapping, or a NamedTuple
-        whose fields are output bases."""
+        """The outputs at the current time and inputs: a NamedTuple whose fields are output
+        bases, each with its values."""
 
     @abstractmethod
     def advance(self, t: float, h: float) -> None:
