@@ -311,6 +311,11 @@ def _interval(
 
 
 # -- all vehicles ---------------------------------------------------------------------------------
+def _strictly_inside(theta: np.ndarray, lo: float, hi: float) -> bool:
+    """Every θ in the open interval (lo, hi) (False for a NaN)."""
+    return bool(lo < theta.min() and theta.max() < hi)
+
+
 def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.ndarray:
     """The regime of each vehicle at the start of a step, from its state and F(0) (z is
     modified where a state violates a limit: on or beyond a wall moving outward, or above
@@ -320,7 +325,7 @@ def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.nd
     lo, hi = cfg.eps, cfg.l - cfg.eps
     theta, v = z[:, 0], z[:, 1]
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
-    if not limited and ((theta - lo) * (hi - theta)).min() > 0.0:
+    if not limited and _strictly_inside(theta, lo, hi):
         return regime  # the common case: all free, strictly inside the walls
     arrays = config_arrays(cfg)
     k, d = arrays.k, arrays.d
@@ -428,20 +433,20 @@ def advance(
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
     lo, hi = cfg.eps, cfg.l - cfg.eps
     # The common case, without limits and strictly inside the walls, needs no regimes.
-    free = not limited and lo < theta.min() and theta.max() < hi
+    free = not limited and _strictly_inside(theta, lo, hi)
     regime = None if free else _initial_regimes(cfg, z, hit)
     vehicles: dict[int, _Vehicle] = {}
     for _ in range(n_sub):
         end = np.matmul(prop, z[:, :, None])[:, :, 0]
         if free:
-            if lo < end[:, 0].min() and end[:, 0].max() < hi:
+            if _strictly_inside(end[:, 0], lo, hi):
                 z = end  # every vehicle free and strictly inside the walls
                 continue
             free, regime = False, np.zeros(n, dtype=np.int64)
         assert regime is not None
         if regime.any():
             _regime_ends(cfg, z, end, regime, delta)
-        elif not limited and ((end[:, 0] - lo) * (hi - end[:, 0])).min() > 0.0:
+        elif not limited and _strictly_inside(end[:, 0], lo, hi):
             z = end
             continue
         bad = _flagged(cfg, end, regime)
