@@ -221,11 +221,13 @@ class Execution:
         return self.start_time + k * self.step_size
 
     # -- moving values along a link --------------------------------------------------------------
-    def transfer(self, link: Link) -> np.ndarray:
-        """Copy the source outputs to the destination inputs; returns the values."""
-        values = self.slaves[link.src].get(link.src_names)
-        self.slaves[link.dst].set(link.dst_names, values)
-        link.remember(values)
+    def transfer(self, link: Link, reading: tuple[str, ...] | None = None) -> np.ndarray:
+        """Copy the source outputs to the destination inputs; returns the values read: the
+        link's own, or `reading` (the link's names first, then more of the source's)."""
+        values = self.slaves[link.src].get(link.src_names if reading is None else reading)
+        own = values if reading is None else values[: len(link.src_names)]
+        self.slaves[link.dst].set(link.dst_names, own)
+        link.remember(own)
         return values
 
     def extrapolate(self, link: Link) -> None:
@@ -251,13 +253,9 @@ class Execution:
             read = self._reads.get(i)
             if read is None:
                 self.transfer(link)
-                continue
-            slave, both, picks = read
-            values = self.slaves[slave].get(both)
-            own = values[: len(link.src_names)]
-            self.slaves[link.dst].set(link.dst_names, own)
-            link.remember(own)
-            self._watched_values[slave] = values[picks]
+            else:
+                slave, both, picks = read
+                self._watched_values[slave] = self.transfer(link, both)[picks]
 
     def read(self, slave: str, names: tuple[str, ...]) -> np.ndarray:
         """The values of `names` of `slave` now: from the last exchange where they came with
