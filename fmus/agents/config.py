@@ -9,7 +9,7 @@ from functools import cached_property
 import numpy as np
 
 from fmus.agents.laws import LAWS as GUIDANCE
-from fmus.agents.laws import Law
+from fmus.agents.laws import ConfigArrays, Law
 from fmus.common.errors import (
     ConfigError,
     require_finite,
@@ -125,6 +125,17 @@ class AgentsConfig:
     def guidance(self) -> Law:
         """The guidance law named by `law`, chosen once."""
         return GUIDANCE[self.law]
+
+    @cached_property
+    def arrays(self) -> ConfigArrays:
+        """Γ, m, k, d, r as read-only float arrays, made once."""
+        return ConfigArrays.of(self)
+
+    @cached_property
+    def derived(self) -> dict[object, object]:
+        """What the numerics derive from this configuration alone and reuse (the vehicles'
+        propagators by interval, their rate bound), kept with it."""
+        return {}
 
     @property
     def gamma_matrix(self) -> np.ndarray:

@@ -35,12 +35,11 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from fmus.agents.laws import (
-    config_arrays,
     feedback_and_field,
     field_force_coefficients,
     total_force,
 )
-from fmus.common.errors import InputError, finite_inputs
+from fmus.common.errors import InputError, all_finite, finite_inputs
 from fmus.common.steps import step_count
 
 if TYPE_CHECKING:
@@ -93,41 +92,37 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-# (id(cfg), δ) → (cfg, exp(Aδ), the vehicles' rate bound): the config is kept alive with it.
-_PROPAGATORS: dict[tuple[int, float], tuple[AgentsConfig, np.ndarray]] = {}
-_RATES: dict[int, tuple[AgentsConfig, float]] = {}
+#: most propagators one configuration keeps (one per interval length in use)
+_MAX_PROPAGATORS = 64
 
 
 def _propagator(cfg: AgentsConfig, delta: float) -> np.ndarray:
     """exp(A δ) (n, 5, 5) for the vehicles of cfg, computed once per δ; read-only."""
-    hit = _PROPAGATORS.get((id(cfg), delta))
-    if hit is not None and hit[0] is cfg:
-        return hit[1]
-    arrays = config_arrays(cfg)
-    e = expm(system_matrices(arrays.m, arrays.k, arrays.d) * delta)
-    e.flags.writeable = False
-    if len(_PROPAGATORS) >= 64:
-        _PROPAGATORS.clear()
-    _PROPAGATORS[(id(cfg), delta)] = (cfg, e)
-    return e
+    memo = cfg.derived
+    e = memo.get(delta)
+    if e is None:
+        arrays = cfg.arrays
+        e = expm(system_matrices(arrays.m, arrays.k, arrays.d) * delta)
+        e.flags.writeable = False
+        if len(memo) >= _MAX_PROPAGATORS:
+            memo.clear()
+        memo[delta] = e
+    return e  # type: ignore[return-value]
 
 
 def _rate_bound(cfg: AgentsConfig) -> float:
     """max over vehicles of ‖B‖∞ for B = [[0, 1], [−k/m, −d/m]] [1/s]."""
-    hit = _RATES.get(id(cfg))
-    if hit is not None and hit[0] is cfg:
-        return hit[1]
-    rate = fastest_vehicle(cfg)[0]
-    if len(_RATES) >= 64:
-        _RATES.clear()
-    _RATES[id(cfg)] = (cfg, rate)
-    return rate
+    memo = cfg.derived
+    rate = memo.get("rate")
+    if rate is None:
+        rate = memo["rate"] = fastest_vehicle(cfg)[0]
+    return rate  # type: ignore[return-value]
 
 
 def fastest_vehicle(cfg: AgentsConfig) -> tuple[float, int]:
     """(max(1, (k_i + d_i)/m_i), i) of the vehicle where it is largest [1/s]: the bound on
     ‖B‖∞, B = [[0, 1], [−k/m, −d/m]], that limits the check intervals (inf when it overflows)."""
-    a = config_arrays(cfg)
+    a = cfg.arrays
     with np.errstate(over="ignore"):
         rates = np.maximum(1.0, (a.k + a.d) / a.m)
     i = int(np.argmax(rates))
@@ -310,6 +305,9 @@ def _interval(
     return end, regime, hit
 
 
+_FLOAT = np.dtype(float)
+
+
 # -- all vehicles ---------------------------------------------------------------------------------
 def _strictly_inside(theta: np.ndarray, lo: float, hi: float) -> bool:
     """Every θ in the open interval (lo, hi) (False for a NaN)."""
@@ -327,7 +325,7 @@ def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.nd
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
     if not limited and _strictly_inside(theta, lo, hi):
         return regime  # the common case: all free, strictly inside the walls
-    arrays = config_arrays(cfg)
+    arrays = cfg.arrays
     k, d = arrays.k, arrays.d
     out_lo = (theta < lo) | ((theta == lo) & (v < 0.0))
     out_hi = (theta > hi) | ((theta == hi) & (v > 0.0))
@@ -364,7 +362,7 @@ def _regime_ends(
     end[vlim, 0] = z[vlim, 0] + z[vlim, 1] * delta
     end[vlim, 1] = z[vlim, 1]
     if fsat.any():
-        acc = np.where(regime == FSAT_POS, cfg.f_max, -cfg.f_max) / config_arrays(cfg).m
+        acc = np.where(regime == FSAT_POS, cfg.f_max, -cfg.f_max) / cfg.arrays.m
         end[fsat, 0] = (z[:, 0] + z[:, 1] * delta + 0.5 * acc * delta**2)[fsat]
         end[fsat, 1] = (z[:, 1] + acc * delta)[fsat]
 
@@ -378,7 +376,7 @@ def _flagged(cfg: AgentsConfig, end: np.ndarray, regime: np.ndarray) -> np.ndarr
     if not (math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max) or wall.any()):
         return bad
     v = end[:, 1]
-    arrays = config_arrays(cfg)
+    arrays = cfg.arrays
     f = end[:, 2] - arrays.k * theta - arrays.d * v
     free, fsat = regime == FREE, (regime == FSAT_POS) | (regime == FSAT_NEG)
     bad |= (free | fsat) & (np.abs(v) > cfg.v_max)
@@ -429,7 +427,7 @@ def advance(
     delta = h / n_sub
     prop = _propagator(cfg, delta)
     # z = (θ, θ', F, F', F'') per vehicle, with F'' = 2·F2.
-    z = np.array((theta, theta_dot, coef[0], coef[1], 2.0 * coef[2])).T
+    z = np.concatenate((theta, theta_dot, coef[0], coef[1], 2.0 * coef[2])).reshape(5, n).T
     limited = math.isfinite(cfg.v_max) or math.isfinite(cfg.f_max)
     lo, hi = cfg.eps, cfg.l - cfg.eps
     # The common case, without limits and strictly inside the walls, needs no regimes.
@@ -568,15 +566,18 @@ class AgentsCore:
         self._wall_reported = {int(i) for i in reported}
 
     def _inputs(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(y, w−, w+[, ẏ, ẇ−, ẇ+]) as float arrays of shape (n,), checked in one pass;
-        InputError names the first input that is not finite (or has the wrong shape)."""
+        """(y, w−, w+[, ẏ, ẇ−, ẇ+]) as float arrays of shape (n,); InputError names the first
+        input that is not finite (or has the wrong shape). They are read, never kept."""
         n = self.cfg.n_agents
-        try:
-            stack = np.array(arrays, dtype=float)
-        except (TypeError, ValueError):
-            stack = None
-        if stack is not None and stack.shape == (len(arrays), n) and np.isfinite(stack).all():
-            return tuple(stack)
-        # The slow path only names the offending input.
+        # The usual case, float arrays of shape (n,) (the model's own views), is checked in
+        # place: stacking them first costs more than the checks.
+        for a in arrays:
+            if not (
+                type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (n,) and all_finite(a)
+            ):
+                break
+        else:
+            return arrays
+        # The slow path converts them, and names the offending input.
         keys = ("y", "w_minus", "w_plus", "dy/dt", "dw_minus/dt", "dw_plus/dt")
         return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=False))

@@ -38,32 +38,16 @@ class ConfigArrays:
     d: np.ndarray
     r: np.ndarray
 
-
-# id(cfg) → (cfg, arrays): the config is kept, so its id cannot be reused while cached.
-_ARRAYS: dict[int, tuple[AgentsConfig, ConfigArrays]] = {}
-
-
-def config_arrays(cfg: AgentsConfig) -> ConfigArrays:
-    """Γ, m, k, d, r of cfg as arrays; converting the tuples on every call would cost O(n²)."""
-    hit = _ARRAYS.get(id(cfg))
-    if hit is not None and hit[0] is cfg:
-        return hit[1]
-    arrays = {}
-    for name, value in (
-        ("gamma", cfg.gamma),
-        ("m", cfg.m),
-        ("k", cfg.k),
-        ("d", cfg.d),
-        ("r", cfg.r),
-    ):
-        a = np.array(value, dtype=float)
-        a.flags.writeable = False
-        arrays[name] = a
-    out = ConfigArrays(**arrays)
-    if len(_ARRAYS) >= 64:
-        _ARRAYS.clear()
-    _ARRAYS[id(cfg)] = (cfg, out)
-    return out
+    @classmethod
+    def of(cls, cfg: AgentsConfig) -> ConfigArrays:
+        """Γ, m, k, d, r of cfg (AgentsConfig.arrays keeps them: converting the tuples on every
+        call would cost O(n²))."""
+        arrays = {}
+        for name in ("gamma", "m", "k", "d", "r"):
+            a = np.array(getattr(cfg, name), dtype=float)
+            a.flags.writeable = False
+            arrays[name] = a
+        return cls(**arrays)
 
 
 def neighbour_mask(theta: np.ndarray, radius: float) -> np.ndarray:
@@ -102,12 +86,13 @@ class Law:
 
 def network_sum(cfg: AgentsConfig, theta: np.ndarray, y: np.ndarray) -> np.ndarray:
     """s_i = Σ_{j∈N_i} r_ij y_j (the networked readings; r_i y_i for the non-interacting laws)."""
-    arrays = config_arrays(cfg)
+    arrays = cfg.arrays
     if not cfg.guidance.networked:
         return arrays.r * y
+    # ndarray.dot, not @: the same product at half the call cost on these small matrices.
     if math.isinf(cfg.R):  # everyone hears everyone: the mask is all ones
-        return arrays.gamma @ y
-    return (arrays.gamma * neighbour_mask(theta, cfg.R)) @ y
+        return arrays.gamma.dot(y)
+    return (arrays.gamma * neighbour_mask(theta, cfg.R)).dot(y)
 
 
 def _networked(sign: float) -> FieldLaw:
@@ -145,7 +130,7 @@ def _corollary(sign: float) -> FieldLaw:
         rates: Rates | None = None,
         readings: np.ndarray | None = None,
     ) -> Any:
-        c = -sign * cfg.p * config_arrays(cfg).r * cfg.eps
+        c = -sign * cfg.p * cfg.arrays.r * cfg.eps
         a, b = w[1], w[0]
         if rates is None:
             return c * (a**2 - b**2), None, None
@@ -227,7 +212,7 @@ def total_force(
     """f = field − k θ − d θ', clipped to ±f_max; zero for the laws that hold θ0."""
     if not cfg.guidance.moves:
         return np.zeros_like(theta)
-    arrays = config_arrays(cfg)
+    arrays = cfg.arrays
     f = field - arrays.k * theta - arrays.d * theta_dot
     if math.isinf(cfg.f_max):
         return f

@@ -65,13 +65,31 @@ def require_one_of(key: str, value: str, allowed: Iterable[str]) -> str:
     return value
 
 
+#: zero vectors by length, for all_finite (a few lengths recur: one per checked block)
+_ZEROS: dict[int, np.ndarray] = {}
+
+
+def all_finite(x: np.ndarray) -> bool:
+    """Every element of the array x is finite: x·0 is ±0 for every finite element and NaN
+    for a NaN or ±inf, so one dot product with zeros decides, exactly and without overflow
+    (a few times faster than np.isfinite(x).all() on the small blocks checked every step).
+    np.vdot, unlike np.dot and @, reports no floating-point flag: inf·0 stays silent."""
+    size = x.size
+    zeros = _ZEROS.get(size)
+    if zeros is None:
+        if len(_ZEROS) >= 32:
+            _ZEROS.clear()
+        zeros = _ZEROS[size] = np.zeros(size)
+        zeros.flags.writeable = False
+    return not math.isnan(np.vdot(x, zeros))
+
+
 def finite_inputs(key: str, values: object, n: int) -> np.ndarray:
     """values as a float array of shape (n,); InputError naming key[i] if one is not finite."""
     v = np.asarray(values, dtype=float)
     if v.shape != (n,):
         raise InputError(key, f"has shape {v.shape}, expected ({n},)")
-    finite = np.isfinite(v)
-    if not finite.all():
-        i = int(np.flatnonzero(~finite)[0])
+    if not all_finite(v):
+        i = int(np.flatnonzero(~np.isfinite(v))[0])
         raise InputError(f"{key}[{i + 1}]", f"= {v[i]} is not finite; the step is refused")
     return v

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from fmus.common import names
-from fmus.common.errors import ConfigError, InputError
+from fmus.common.errors import ConfigError, InputError, all_finite
 from fmus.common.params import CODE_SUFFIX, code_spec
 
 if TYPE_CHECKING:
@@ -550,7 +550,9 @@ class Model(ABC):
         access = self._resolve(vrs, _REAL)
         if access.outputs and not self._fresh:
             self.refresh()
-        np.take(self.reals, access.slots, out=out)
+        # The method, not np.take: its wrapper costs more than the copy. The slots were
+        # checked when resolved, so 'clip' (which skips the bounds pass) changes nothing.
+        self.reals.take(access.slots, out=out, mode="clip")
 
     def set_real(self, vrs: Any, values: Any) -> None:
         """Set Real parameters or inputs."""
@@ -654,7 +656,7 @@ class Model(ABC):
         for sl, values in zip(order, out, strict=True):
             reals[sl] = values
         outs = self._output_values
-        if not np.isfinite(reals[self._output_slots] if outs is None else outs).all():
+        if not all_finite(reals[self._output_slots] if outs is None else outs):
             self._fresh = False
             raise self._overflow()
         self._fresh = True

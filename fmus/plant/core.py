@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from fmus.common.errors import InputError, finite_inputs
+from fmus.common.errors import InputError, all_finite, finite_inputs
 from fmus.common.steps import step_count
 from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
@@ -267,7 +267,7 @@ class PlantCore:
             ins = np.array(raw, dtype=float)
         except (TypeError, ValueError):
             ins = None
-        if ins is None or ins.shape != (4, n) or not np.isfinite(ins).all():
+        if ins is None or ins.shape != (4, n) or not all_finite(ins):
             # One check of all four on the way in; this slow path only names the culprit.
             for key, v in zip(("theta", "theta_dot", "u", "du/dt"), raw, strict=True):
                 self._check(key, v)
@@ -292,8 +292,7 @@ class PlantCore:
             self._buffer.push(times[2 * j + 2], c1)
         self._full = self._per_state = None
         end = theta + theta_dot * h
-        if end.min() < 0.0 or end.max() > self.cfg.l:
-            warnings += self._outside_warnings(end)
+        warnings += self._outside_warnings(end)
         self.theta_box = end
         return warnings
 
@@ -485,7 +484,10 @@ class PlantCore:
 
     def _outside_warnings(self, theta: np.ndarray) -> list[str]:
         out: list[str] = []
-        if theta.min() >= 0.0 and theta.max() <= self.cfg.l:
+        # Python's min and max of the list beat numpy's reductions on a few elements; θ is
+        # finite or ±inf here (checked, or θ + θ'·h), never NaN, which they would mishandle.
+        values = theta.tolist()
+        if min(values) >= 0.0 and max(values) <= self.cfg.l:
             return out
         for i, th in enumerate(theta):
             if (th < 0.0 or th > self.cfg.l) and i not in self._outside_reported:

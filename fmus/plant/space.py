@@ -109,11 +109,15 @@ def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np
 
 
 @functools.lru_cache(maxsize=8)
-def _window(span: int) -> np.ndarray:
-    """0, 1, …, span − 1 (read-only): the nodes of a box's window from its first one."""
-    out = np.arange(float(span))
-    out.flags.writeable = False
-    return out
+def _window(span: int, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes 0, 1, …, span − 1 of a box's window from its first one (int64), and the
+    (2, span) offsets −k and width − k that turn a box's left edge in its first cell into
+    (a − x_k)/dx and (b − x_k)/dx on it (both read-only)."""
+    k = np.arange(span)
+    offsets = np.stack((-k, width - k)).astype(float)
+    for a in (k, offsets):
+        a.flags.writeable = False
+    return k, offsets
 
 
 def box_drive(
@@ -130,16 +134,17 @@ def box_drive(
     g(θ) is the exact P1 box load, g_j = ∫_{θ−ε}^{θ+ε} φ_j dx = dx·(C((b − x_j)/dx) −
     C((a − x_j)/dx)) with a, b = θ ∓ ε (`hat_antiderivative`; its constant cancels in the
     difference). A box touches the nodes ⌊a/dx⌋ … ⌊a/dx⌋ + span − 1 alone (span = ⌈2ε/dx⌉ + 3),
-    so every box gets that window at once, and one bincount sums the windows into their rows:
-    O(span) per box, whatever n_cells. Only the interior nodes 1..N−1 are unknowns: the others
-    (the box partly or wholly beyond an end) are dropped. Terms that share a row are summed.
+    so every box gets that window at once, both edges in one array, and one bincount sums the
+    windows into their rows: O(span) per box, whatever n_cells. Only the interior nodes
+    1..N−1 are unknowns: the others (the box partly or wholly beyond an end) are dropped.
+    Terms that share a row are summed.
     """
     length = 2 * n_cells
     half = eps / dx
     span = math.ceil(2.0 * half) + 3
     margin = span + 1  # nodes from −margin on land in the row's own left margin
     width = margin + max(length, n_cells + span + 3)
-    window = _window(span)
+    window, offsets = _window(span, 2.0 * half)
     # The box's left edge in cells; a box wholly beyond an end stays wholly beyond it (np.clip
     # costs several times np.maximum + np.minimum on arrays this small).
     a = theta * (1.0 / dx)
@@ -147,21 +152,20 @@ def box_drive(
     np.maximum(a, -2.0 * half - 2.0, out=a)
     np.minimum(a, n_cells + 1.0, out=a)
     first = np.floor(a)
-    sa = (a - first)[..., None] - window  # (a − x_j)/dx on the window
-    sb = sa + 2.0 * half
-    for s in (sa, sb):  # C(s) − 1/2 = s·(1 − |s|/2) on [−1, 1]
-        np.maximum(s, -1.0, out=s)
-        np.minimum(s, 1.0, out=s)
-        s *= 1.0 - 0.5 * np.abs(s)
-    sb -= sa
-    sb *= (u * dx)[..., None]
-    first += (row * width + margin)[:, None]
-    at = first.astype(np.int64)[..., None] + window.astype(np.int64)
-    g = np.bincount(at.ravel(), weights=sb.ravel(), minlength=n_rows * width)
-    g = g.reshape(n_rows, width)[:, margin : margin + length]
-    g[:, 0] = 0.0  # the end nodes and beyond are no unknowns
-    g[:, n_cells : n_cells + span + 2] = 0.0
-    return g
+    # (a − x_j)/dx and (b − x_j)/dx on the window, as (…, 2, span); C(s) − 1/2 = s·(1 − |s|/2)
+    # on [−1, 1], and the two edges' difference is g/dx.
+    s = (a - first)[..., None, None] + offsets
+    np.maximum(s, -1.0, out=s)
+    np.minimum(s, 1.0, out=s)
+    s *= 1.0 - 0.5 * np.abs(s)
+    g = s[..., 1, :] - s[..., 0, :]
+    g *= (u * dx)[..., None]
+    at = (first.astype(np.int64) + (row * width + margin)[:, None])[..., None] + window
+    out = np.bincount(at.ravel(), weights=g.ravel(), minlength=n_rows * width)
+    out = out.reshape(n_rows, width)[:, margin : margin + length]
+    out[:, 0] = 0.0  # the end nodes and beyond are no unknowns
+    out[:, n_cells : n_cells + span + 2] = 0.0
+    return out
 
 
 def point_values(w: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarray:
