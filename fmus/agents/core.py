@@ -311,7 +311,8 @@ _FLOAT = np.dtype(float)
 # -- all vehicles ---------------------------------------------------------------------------------
 def _strictly_inside(theta: np.ndarray, lo: float, hi: float) -> bool:
     """Every θ in the open interval (lo, hi) (False for a NaN)."""
-    return bool(lo < theta.min() and theta.max() < hi)
+    # The ufuncs' own reductions (NaN propagates), without ndarray.min's Python wrapper.
+    return bool(lo < np.minimum.reduce(theta) and np.maximum.reduce(theta) < hi)
 
 
 def _initial_regimes(cfg: AgentsConfig, z: np.ndarray, hit: np.ndarray) -> np.ndarray:
@@ -470,16 +471,22 @@ def _vehicle(cfg: AgentsConfig, i: int) -> _Vehicle:
     )
 
 
+def _frozen(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays, made read-only (fresh ones: nothing else refers to them)."""
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
+
+
 class AgentsCore:
     """State (θ, θ') of the n vehicles and the feedback they apply."""
 
     def __init__(self, cfg: AgentsConfig) -> None:
         self.cfg = cfg
-        self.theta = np.asarray(cfg.theta0, dtype=float).copy()
-        self.theta_dot = (
-            np.asarray(cfg.theta_dot0, dtype=float).copy()
-            if cfg.guidance.moves
-            else np.zeros(cfg.n_agents)
+        #: θ, θ' (read-only: each step makes new ones, so outputs can hand them out uncopied)
+        self.theta, self.theta_dot = _frozen(
+            np.array(cfg.theta0, dtype=float),
+            np.array(cfg.theta_dot0, dtype=float) if cfg.guidance.moves else np.zeros(cfg.n_agents),
         )
         self._wall_reported: set[int] = set()
 
@@ -488,8 +495,8 @@ class AgentsCore:
         y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
         u, field = feedback_and_field(self.cfg, self.theta, y, w_minus, w_plus)
         return AgentsOutputs(
-            theta=self.theta.copy(),
-            theta_dot=self.theta_dot.copy(),
+            theta=self.theta,
+            theta_dot=self.theta_dot,
             u=u,
             f=total_force(self.cfg, field, self.theta, self.theta_dot),
         )
@@ -515,13 +522,13 @@ class AgentsCore:
             y, w_minus, w_plus, dy, dwm, dwp = self._inputs(y, w_minus, w_plus, *rates)
         cfg = self.cfg
         if not cfg.guidance.moves:
-            self.theta_dot = np.zeros(cfg.n_agents)
+            self.theta_dot = _frozen(np.zeros(cfg.n_agents))[0]
             return []
         coef = field_force_coefficients(cfg, self.theta, y, w_minus, w_plus, dy, dwm, dwp)
         theta, theta_dot, hit = advance(cfg, self.theta, self.theta_dot, coef, h)
-        self.theta, self.theta_dot = theta, theta_dot
+        self.theta, self.theta_dot = _frozen(theta, theta_dot)
         warnings = []
-        if hit.any():
+        if np.count_nonzero(hit):
             for i in np.flatnonzero(hit).tolist():
                 if i not in self._wall_reported:
                     self._wall_reported.add(i)
@@ -561,8 +568,7 @@ class AgentsCore:
             or not ((reported >= 0) & (reported < n)).all()
         ):
             raise InputError("state", f"holds agent numbers that are not in 0..{n - 1}")
-        self.theta = theta.astype(float).copy()
-        self.theta_dot = theta_dot.astype(float).copy()
+        self.theta, self.theta_dot = _frozen(theta.astype(float), theta_dot.astype(float))
         self._wall_reported = {int(i) for i in reported}
 
     def _inputs(self, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:

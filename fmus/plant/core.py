@@ -320,7 +320,7 @@ class PlantCore:
                     td[r] = x
                 else:
                     past.append((r, x))
-        acting = bool(ins[2:].any())
+        acting = np.count_nonzero(ins[2:]) > 0  # u or u̇ (count_nonzero: no Python wrapper)
         if not (acting or past):
             return td, None
         n_cells, rows = self.cfg.n_cells, len(times) - 1
@@ -461,7 +461,7 @@ class PlantCore:
             # w_h at the profile points, as probe_field computes it.
             wj = full[self._profile_j]
             profile = wj + self._profile_f * (full[self._profile_j1] - wj)
-            self._per_state = (np.cumsum(full), math.sqrt(max(0.0, norm2)), profile)
+            self._per_state = (full.cumsum(), math.sqrt(max(0.0, norm2)), profile)
         sums, w_norm, w_profile = self._per_state
         eps, n = self.cfg.eps, self.cfg.n_agents
         probe = self._probe
