@@ -575,15 +575,14 @@ class AgentsCore:
         """(y, w−, w+[, ẏ, ẇ−, ẇ+]) as float arrays of shape (n,); InputError names the first
         input that is not finite (or has the wrong shape). They are read, never kept."""
         n = self.cfg.n_agents
-        # The usual case, float arrays of shape (n,) (the model's own views), is checked in
-        # place: stacking them first costs more than the checks.
+        # The usual case, float arrays of shape (n,) (the model's own views), is used as it
+        # is: one check of them all, and no stacked copy to take rows from.
         for a in arrays:
-            if not (
-                type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (n,) and all_finite(a)
-            ):
+            if not (type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (n,)):
                 break
         else:
-            return arrays
+            if all_finite(np.concatenate(arrays)):
+                return arrays
         # The slow path converts them, and names the offending input.
         keys = ("y", "w_minus", "w_plus", "dy/dt", "dw_minus/dt", "dw_plus/dt")
         return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=False))

@@ -107,14 +107,15 @@ def _networked(sign: float) -> FieldLaw:
         rates: Rates | None = None,
         readings: np.ndarray | None = None,
     ) -> Any:
-        g = sign * (w[1] - w[0])
+        # −p·sign is exact (sign = ±1), so c·(w+ − w−) is −p·(sign·(w+ − w−)) to the bit.
+        cg = (-cfg.p * sign) * (w[1] - w[0])
         s0 = network_sum(cfg, theta, y) if readings is None else readings
         if rates is None:
-            return -cfg.p * g * s0, None, None
+            return cg * s0, None, None
         y_rate, wm_rate, wp_rate = rates
-        dg = sign * (wp_rate - wm_rate)
+        cdg = (-cfg.p * sign) * (wp_rate - wm_rate)
         s1 = network_sum(cfg, theta, y_rate)
-        return -cfg.p * g * s0, -cfg.p * (g * s1 + dg * s0), -cfg.p * dg * s1
+        return cg * s0, cg * s1 + cdg * s0, cdg * s1
 
     return field
 

@@ -32,6 +32,7 @@ from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
     box_drive,
     cell_offsets,
+    cell_pairs,
     dst1_of_padded,
     mass_matvec,
     padded,
@@ -114,7 +115,6 @@ class PlantCore:
         self.profile_x = np.arange(1, cfg.n_profile + 1) * cfg.l / (cfg.n_profile + 1)
         # The profile points never move: their cells and offsets in them, found once.
         self._profile_j, self._profile_f = cell_offsets(self.profile_x, self.dx, cfg.n_cells)
-        self._profile_j1 = self._profile_j + 1
         self._mu, sigma = sine_eigenvalues(cfg.n_cells, self.dx)
         self._alpha = -cfg.a1 * sigma + cfg.a2 * self._mu
         self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
@@ -126,13 +126,15 @@ class PlantCore:
         self._padded = np.zeros(2 * cfg.n_cells)
         self._nodal_spectrum = np.empty(cfg.n_cells + 1, dtype=complex)
         self._full_buffer = np.zeros(cfg.n_cells + 1)
+        self._cells = cell_pairs(self._full_buffer)  # a view: it follows every state
         #: the forward transforms' output, by number of rows (reused every step)
         self._spectra: dict[int, np.ndarray] = {}
         self._zeros = np.zeros(cfg.n_agents)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
-        # The box edges θ − ε, θ + ε: the outputs that move with θ.
-        self._probe = np.empty(2 * cfg.n_agents)
+        # The box edges θ − ε, θ + ε: the outputs that move with θ (one add fills both rows).
+        self._probe = np.empty((2, cfg.n_agents))
+        self._edges = np.array([[-cfg.eps], [cfg.eps]])
         # What the outputs need of the current field alone (its cumulative sums, ‖w‖ and the
         # profile), made once per state: a θ set between steps only re-reads the boxes.
         self._per_state: tuple[np.ndarray, float, np.ndarray] | None = None
@@ -459,16 +461,19 @@ class PlantCore:
             c = self._buffer.latest
             norm2 = float(np.dot(self._norm_weights * c, c))
             # w_h at the profile points, as probe_field computes it.
-            wj = full[self._profile_j]
-            profile = wj + self._profile_f * (full[self._profile_j1] - wj)
+            ends = self._cells[self._profile_j]
+            wj = ends[:, 0]
+            profile = ends[:, 1] - wj
+            profile *= self._profile_f
+            profile += wj
             self._per_state = (full.cumsum(), math.sqrt(max(0.0, norm2)), profile)
         sums, w_norm, w_profile = self._per_state
         eps, n = self.cfg.eps, self.cfg.n_agents
-        probe = self._probe
-        np.subtract(self.theta_box, eps, out=probe[:n])
-        np.add(self.theta_box, eps, out=probe[n:])
+        probe = np.add(self._edges, self.theta_box, out=self._probe).reshape(-1)
         exact = self.cfg.sensor == "exact"
-        vals, integrals = probe_field(full, self.dx, probe, 2 * n if exact else 0, sums)
+        vals, integrals = probe_field(
+            full, self.dx, probe, 2 * n if exact else 0, sums, self._cells
+        )
         w_minus, w_plus = vals[:n], vals[n:]
         # y = ∫_{θ−ε}^{θ+ε} w_h from the integrals to both edges, or the two-point rule.
         if exact:

@@ -188,32 +188,54 @@ def cell_offsets(xs: np.ndarray, dx: float, n_cells: int) -> tuple[np.ndarray, n
     return j, x - j
 
 
+def cell_pairs(full: np.ndarray) -> np.ndarray:
+    """(w_j, w_{j+1}) of every cell j = 0..N−1 of the nodal values `full` (0..N), as a
+    read-only (N, 2) view of it: one gather then reads both ends of a cell."""
+    step = full.strides[0]
+    return np.lib.stride_tricks.as_strided(
+        full, shape=(full.size - 1, 2), strides=(step, step), writeable=False
+    )
+
+
 def probe_field(
     full: np.ndarray,
     dx: float,
     xs: np.ndarray,
     n_integrals: int = 0,
     sums: np.ndarray | None = None,
+    cells: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """(w_h(xs), ∫_0^{x} w_h for the first n_integrals points x of xs), both exact for the P1
     field whose nodal values at 0..N are `full` (zeros at the ends; w_h = 0 beyond [0, l]).
-    `sums` is cumsum(full) when the caller has it already.
+    `sums` is cumsum(full) and `cells` is cell_pairs(full) when the caller has them already.
 
     With x in cell j, f = x/dx − j: w_h(x) = w_j + f·(w_{j+1} − w_j) and, with the trapezoid
-    sums I_j = ∫_0^{x_j} w_h, ∫_0^x w_h = I_j + dx·f·(w_j + f/2·(w_{j+1} − w_j)). A box reading
-    y = ∫_{θ−ε}^{θ+ε} w_h = g(θ)·w is the difference of two such integrals.
+    sums to the node, ∫_0^{x_j} w_h = dx·(S_j − w_j/2) (S = cumsum(w), w_0 = 0), the cell's
+    part to x adds dx·f·(w_j + w_h(x))/2: ∫_0^x w_h = dx·(S_j + (f·(w_j + w_h(x)) − w_j)/2).
+    A box reading y = ∫_{θ−ε}^{θ+ε} w_h = g(θ)·w is the difference of two such integrals.
     """
     j, f = cell_offsets(xs, dx, full.size - 1)
-    wj = full[j]
-    dw = full[j + 1] - wj
-    values = wj + f * dw
+    ends = (cell_pairs(full) if cells is None else cells)[j]
+    wj = ends[:, 0]
+    values = ends[:, 1] - wj
+    values *= f
+    values += wj
     if not n_integrals:
         return values, None
-    # I_j = dx·Σ_{i<j} (w_i + w_{i+1})/2 = dx·(S_j − w_j/2), S = cumsum(w), as w_0 = 0.
     if sums is None:
         sums = np.cumsum(full)
-    k, fk, wk = j[:n_integrals], f[:n_integrals], wj[:n_integrals]
-    integrals = dx * (sums[k] - 0.5 * wk + fk * (wk + 0.5 * fk * dw[:n_integrals]))
+    k = n_integrals
+    if k < j.size:
+        j, f, wj, v = j[:k], f[:k], wj[:k], values[:k]
+    else:
+        v = values
+    half = wj + v
+    half *= f
+    half -= wj
+    half *= 0.5
+    integrals = sums[j]
+    integrals += half
+    integrals *= dx
     return values, integrals
 
 
