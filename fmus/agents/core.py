@@ -39,7 +39,7 @@ from fmus.agents.laws import (
     field_force_coefficients,
     total_force,
 )
-from fmus.common.errors import InputError, all_finite, finite_inputs
+from fmus.common.errors import InputError, finite_inputs, finite_rows
 from fmus.common.steps import step_count
 
 if TYPE_CHECKING:
@@ -303,9 +303,6 @@ def _interval(
         hit = True
         regime = _at_wall(veh, end, WALL_LO if end[0] < veh.lo else WALL_HI)
     return end, regime, hit
-
-
-_FLOAT = np.dtype(float)
 
 
 # -- all vehicles ---------------------------------------------------------------------------------
@@ -576,13 +573,9 @@ class AgentsCore:
         input that is not finite (or has the wrong shape). They are read, never kept."""
         n = self.cfg.n_agents
         # The usual case, float arrays of shape (n,) (the model's own views), is used as it
-        # is: one check of them all, and no stacked copy to take rows from.
-        for a in arrays:
-            if not (type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (n,)):
-                break
-        else:
-            if all_finite(np.concatenate(arrays)):
-                return arrays
+        # is, after one check of them all.
+        if finite_rows(arrays, n) is not None:
+            return arrays
         # The slow path converts them, and names the offending input.
         keys = ("y", "w_minus", "w_plus", "dy/dt", "dw_minus/dt", "dw_plus/dt")
         return tuple(finite_inputs(k, a, n) for k, a in zip(keys, arrays, strict=False))

@@ -84,6 +84,20 @@ def all_finite(x: np.ndarray) -> bool:
     return not math.isnan(np.vdot(x, zeros))
 
 
+_FLOAT = np.dtype(float)
+
+
+def finite_rows(arrays: tuple[object, ...], n: int) -> np.ndarray | None:
+    """The arrays as the rows of one (k, n) float array, when each already is a float array
+    of shape (n,) and every element is finite; None otherwise (the caller's slow path then
+    converts them and names the culprit). One concatenate and one check for them all."""
+    for a in arrays:
+        if not (type(a) is np.ndarray and a.dtype == _FLOAT and a.shape == (n,)):
+            return None
+    stack: np.ndarray = np.concatenate(arrays).reshape(len(arrays), n)  # type: ignore[arg-type]
+    return stack if all_finite(stack) else None
+
+
 def finite_inputs(key: str, values: object, n: int) -> np.ndarray:
     """values as a float array of shape (n,); InputError naming key[i] if one is not finite."""
     v = np.asarray(values, dtype=float)

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from fmus.common.errors import InputError, all_finite, finite_inputs
+from fmus.common.errors import InputError, finite_inputs, finite_rows
 from fmus.common.steps import step_count
 from fmus.plant.buffer import BufferCheckpoint, HistoryBuffer
 from fmus.plant.space import (
@@ -265,15 +265,10 @@ class PlantCore:
         held); returns the warnings to log once."""
         n = self.cfg.n_agents
         raw = (theta, theta_dot, u, self._zeros if u_rate is None else u_rate)
-        try:
-            ins = np.array(raw, dtype=float)
-        except (TypeError, ValueError):
-            ins = None
-        if ins is None or ins.shape != (4, n) or not all_finite(ins):
-            # One check of all four on the way in; this slow path only names the culprit.
-            for key, v in zip(("theta", "theta_dot", "u", "du/dt"), raw, strict=True):
-                self._check(key, v)
-        assert ins is not None  # the checks above raise for anything else
+        ins = finite_rows(raw, n)  # one check of all four on the way in
+        if ins is None:  # the slow path converts them, and names the culprit
+            keys = ("theta", "theta_dot", "u", "du/dt")
+            ins = np.array([self._check(k, v) for k, v in zip(keys, raw, strict=True)])
         theta, theta_dot = ins[0], ins[1]
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from fmus.common.errors import InputError, all_finite, finite_inputs
+from fmus.common.errors import InputError, all_finite, finite_inputs, finite_rows
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -44,3 +44,17 @@ def test_finite_inputs_names_the_first_bad_element():
         finite_inputs("u", [0.0, math.inf, math.nan], 3)
     with pytest.raises(InputError, match=r"u: has shape \(2,\), expected \(3,\)"):
         finite_inputs("u", [0.0, 1.0], 3)
+
+
+def test_finite_rows_stacks_float_arrays_and_leaves_anything_else_to_the_slow_path():
+    a, b = np.array([1.0, 2.0]), np.array([3.0, -4.0])
+    stack = finite_rows((a, b), 2)
+    assert stack is not None and stack.tolist() == [[1.0, 2.0], [3.0, -4.0]]
+    for other in (
+        [3.0, 4.0],
+        np.array([3, 4]),
+        np.ones(3),
+        np.ones((1, 2)),
+        np.array([1.0, math.nan]),
+    ):
+        assert finite_rows((a, other), 2) is None, other
