@@ -96,6 +96,12 @@ def main() -> None:
         return
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed (make sysdeps installs it)")
+    from orchestrator.config.scenario import load_scenario
+    from orchestrator.run.runner import fmus_for
+
+    # Built here if the sources changed since the last build: a build inside one counted
+    # child and not the other would be counted as steps.
+    fmus_for(load_scenario(PAPER).case("mobile"), args.fmus)
     steps = round((T_LONG - T_SHORT) / H)
     per_step = {}
     for engine in ("fmi", "direct"):
