@@ -33,6 +33,7 @@ from fmus.plant.space import (
     box_drive,
     cell_offsets,
     cell_pairs,
+    cell_values,
     dst1_of_padded,
     mass_matvec,
     padded,
@@ -455,12 +456,7 @@ class PlantCore:
         if self._per_state is None:
             c = self._buffer.latest
             norm2 = float(np.dot(self._norm_weights * c, c))
-            # w_h at the profile points, as probe_field computes it.
-            ends = self._cells[self._profile_j]
-            wj = ends[:, 0]
-            profile = ends[:, 1] - wj
-            profile *= self._profile_f
-            profile += wj
+            profile = cell_values(self._cells, self._profile_j, self._profile_f)[0]
             self._per_state = (full.cumsum(), math.sqrt(max(0.0, norm2)), profile)
         sums, w_norm, w_profile = self._per_state
         eps, n = self.cfg.eps, self.cfg.n_agents

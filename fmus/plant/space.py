@@ -197,6 +197,17 @@ def cell_pairs(full: np.ndarray) -> np.ndarray:
     )
 
 
+def cell_values(cells: np.ndarray, j: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(w_h, w_j) at points in the cells j at offsets f (`cell_offsets`), from the cells' ends
+    (`cell_pairs`): w_h = w_j + f·(w_{j+1} − w_j), with one gather for both ends."""
+    ends = cells[j]
+    wj = ends[:, 0]
+    values = ends[:, 1] - wj
+    values *= f
+    values += wj
+    return values, wj
+
+
 def probe_field(
     full: np.ndarray,
     dx: float,
@@ -215,11 +226,7 @@ def probe_field(
     A box reading y = ∫_{θ−ε}^{θ+ε} w_h = g(θ)·w is the difference of two such integrals.
     """
     j, f = cell_offsets(xs, dx, full.size - 1)
-    ends = (cell_pairs(full) if cells is None else cells)[j]
-    wj = ends[:, 0]
-    values = ends[:, 1] - wj
-    values *= f
-    values += wj
+    values, wj = cell_values(cell_pairs(full) if cells is None else cells, j, f)
     if not n_integrals:
         return values, None
     if sums is None:
