@@ -5,15 +5,12 @@ Size: n agents, fixed at build time.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 from fmus.agents.core import AgentsCore, AgentsOutputs, fastest_vehicle, interval_count
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
 from fmus.common.model import Dep, Model, Var, params
 from fmus.common.steps import step_count
-
-if TYPE_CHECKING:
-    from collections.abc import Mapping
 
 _AGENT = ("n",)
 _FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))
@@ -59,17 +56,14 @@ class AgentsModel(Model):
     variables: ClassVar[tuple[Var, ...]] = VARIABLES
     feedthrough = frozenset({"y", "w_minus", "w_plus"})
 
-    def __init__(self, sizes: Mapping[str, int], resources: Any = None) -> None:
-        super().__init__(sizes, resources)
-        blocks = self.layout.blocks
-        # ẏ, ẇ−, ẇ+ as views into the store
-        self._input_rates = tuple(self.rates[blocks[b][1]] for b in ("y", "w_minus", "w_plus"))
-
     def make_core(self) -> AgentsCore:
         return AgentsCore(agents_config(self.parameters(), self.sizes["n"]))
 
     def _inputs(self) -> tuple[Any, Any, Any]:
         return self.block("y"), self.block("w_minus"), self.block("w_plus")
+
+    def _input_rates(self) -> tuple[Any, Any, Any]:
+        return self.rate_block("y"), self.rate_block("w_minus"), self.rate_block("w_plus")
 
     def compute_outputs(self) -> AgentsOutputs:
         return self.ensure_core().outputs(*self._inputs())  # fields named as the outputs
@@ -96,4 +90,4 @@ class AgentsModel(Model):
         return text
 
     def advance(self, t: float, h: float) -> None:
-        self.warnings.extend(self.core.step(h, *self._inputs(), self._input_rates))
+        self.warnings.extend(self.core.step(h, *self._inputs(), self._input_rates()))

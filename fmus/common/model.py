@@ -268,9 +268,14 @@ class Model(ABC):
         #: first time derivatives of the Real inputs that accept them (zero after every step)
         self.rates = np.zeros(c["Real"])
         self._accepts_rate = np.zeros(c["Real"], dtype=bool)
+        #: the views `rate_block` returns, made once
+        self._rate_views: dict[str, np.ndarray] = {}
         for var in self.variables:
             if var.causality == "input" and var.derivative:
-                self._accepts_rate[self.layout.blocks[var.name][1]] = True
+                sl = self.layout.blocks[var.name][1]
+                self._accepts_rate[sl] = True
+                shape = tuple(self.sizes[d] for d in var.shape)
+                self._rate_views[var.name] = self.rates[sl].reshape(shape)
         self.start_time = 0.0
         #: the time the last step ended (the next one starts there)
         self.time = 0.0
@@ -384,6 +389,11 @@ class Model(ABC):
         if not var.shape:
             return view[0].item()
         return view.reshape(tuple(self.sizes[s] for s in var.shape))
+
+    def rate_block(self, base: str) -> np.ndarray:
+        """The input derivatives of input `base` (one that accepts them): a view into the
+        store, shaped as declared (zero unless set for the coming step)."""
+        return self._rate_views[base]
 
     def parameters(self) -> dict[str, Any]:
         """Every parameter element by FMI name, as Python scalars."""

@@ -78,7 +78,6 @@ class PlantModel(Model):
     def __init__(self, sizes: Mapping[str, int], resources: Any = None) -> None:
         super().__init__(sizes, resources)
         self._positions_stale = True
-        self._u_rate = self.rates[self.layout.blocks["u"][1]]  # a view
 
     # -- parameters → validated config → core --------------------------------------------------
     def make_core(self) -> PlantCore:
@@ -161,10 +160,14 @@ class PlantModel(Model):
         return core.outputs()  # a NamedTuple whose fields are named as the outputs
 
     def advance(self, t: float, h: float) -> None:
-        u_rate = self._u_rate
         try:
             warnings = self.core.step(
-                t, h, self.block("theta"), self.block("theta_dot"), self.block("u"), u_rate
+                t,
+                h,
+                self.block("theta"),
+                self.block("theta_dot"),
+                self.block("u"),
+                self.rate_block("u"),
             )
         except MemoryError:
             cfg = self.core.cfg
