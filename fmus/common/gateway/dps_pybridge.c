@@ -443,6 +443,26 @@ static void br_release_view(PyObject *view, PyObject *base)
 #endif
 }
 
+/* instance.<name>(vrs, values) with both as memoryviews of the host's arrays (the runtime's
+ * fast paths: values writable for a get), released after the call; the result (new
+ * reference) or NULL with the exception set. */
+static PyObject *br_call_views(DpsSlave *s, PyObject *name, const fmi2ValueReference vr[], size_t nvr,
+                               const fmi2Real values[], int writable)
+{
+    PyObject *vrBase, *valBase = NULL, *r = NULL;
+    BrDims vrDims, valDims;
+    PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
+    PyObject *vals = vrs != NULL ? br_view(values, nvr, sizeof values[0], "d", writable, &valBase, &valDims) : NULL;
+    if (vals != NULL) {
+        r = br_call2(s->instance, name, vrs, vals);
+        br_release_view(vals, valBase);
+    }
+    if (vrs != NULL) {
+        br_release_view(vrs, vrBase);
+    }
+    return r;
+}
+
 static int br_has(PyObject *instance, const char *name)
 {
     int has = PyObject_HasAttrString(instance, name);
@@ -880,19 +900,9 @@ static fmi2Status br_get_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
         return fmi2Error;
     }
     if (s->getRealInto) {
-        PyObject *vrBase, *outBase = NULL;
-        BrDims vrDims, outDims;
-        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
-        PyObject *out = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 1, &outBase, &outDims) : NULL;
-        if (out != NULL) {
-            PyObject *r = br_call2(s->instance, br_name(&s_nameGetRealInto, "get_real_into"), vrs, out);
-            ok = r != NULL;
-            Py_XDECREF(r);
-            br_release_view(out, outBase);
-        }
-        if (vrs != NULL) {
-            br_release_view(vrs, vrBase);
-        }
+        PyObject *r = br_call_views(s, br_name(&s_nameGetRealInto, "get_real_into"), vr, nvr, value, 1);
+        ok = r != NULL;
+        Py_XDECREF(r);
     } else {
         PyObject *vrs = br_vr_list(vr, nvr);
         PyObject *r = vrs != NULL ? PyObject_CallMethod(s->instance, "get_real", "(O)", vrs) : NULL;
@@ -967,17 +977,7 @@ static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
         return fmi2Error;
     }
     if (s->setRealFrom) {
-        PyObject *vrBase, *valBase = NULL;
-        BrDims vrDims, valDims;
-        PyObject *vrs = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
-        PyObject *vals = vrs != NULL ? br_view(value, nvr, sizeof value[0], "d", 0, &valBase, &valDims) : NULL;
-        if (vals != NULL) {
-            r = br_call2(s->instance, br_name(&s_nameSetRealFrom, "set_real_from"), vrs, vals);
-            br_release_view(vals, valBase);
-        }
-        if (vrs != NULL) {
-            br_release_view(vrs, vrBase);
-        }
+        r = br_call_views(s, br_name(&s_nameSetRealFrom, "set_real_from"), vr, nvr, value, 0);
     } else {
         r = br_set_list(s, "set_real", vr, nvr, br_real_list(value, nvr));
     }
@@ -1296,18 +1296,8 @@ static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference
             ++i;
         }
         if (i == nvr) {
-            PyObject *vrBase, *valBase = NULL;
-            BrDims vrDims, valDims;
-            PyObject *view = br_view(vr, nvr, sizeof vr[0], "I", 0, &vrBase, &vrDims);
-            PyObject *vw = view != NULL ? br_view(value, nvr, sizeof value[0], "d", 0, &valBase, &valDims) : NULL;
-            if (vw != NULL) {
-                r = br_call2(s->instance,
-                             br_name(&s_nameSetRatesFrom, "set_real_input_derivatives_from"), view, vw);
-                br_release_view(vw, valBase);
-            }
-            if (view != NULL) {
-                br_release_view(view, vrBase);
-            }
+            r = br_call_views(s, br_name(&s_nameSetRatesFrom, "set_real_input_derivatives_from"), vr, nvr,
+                              value, 0);
             Py_XDECREF(r);
             return br_leave(s, call, r != NULL, gil);
         }
