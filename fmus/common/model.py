@@ -15,12 +15,13 @@ It imports numpy and the standard library only.
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 
@@ -34,6 +35,25 @@ if TYPE_CHECKING:
     from fmus.common.params import ParamSpec
 
 TYPES = ("Real", "Integer", "Boolean", "String")
+
+_T = TypeVar("_T")
+
+#: numpy 2 keeps its floating-point error state in a context variable, so a model can run its
+#: numerics in a context of its own where overflow and invalid are ignored, set once, instead
+#: of entering np.errstate (a Python object, its state made anew) in every call. numpy 1 keeps
+#: it per thread: there a context would not hold it, and every call enters np.errstate.
+_ERRSTATE_IN_CONTEXT = int(np.__version__.split(".")[0]) >= 2
+
+
+def _quiet_context() -> contextvars.Context | None:
+    """A copy of the current context with numpy's overflow and invalid warnings off (the model
+    reports a non-finite output itself), the rest at numpy's defaults; None on numpy 1."""
+    if not _ERRSTATE_IN_CONTEXT:
+        return None
+    ctx = contextvars.copy_context()
+    ctx.run(np.seterr, divide="warn", over="ignore", under="ignore", invalid="ignore")
+    return ctx
+
 
 #: An FMU exported for one case carries its parameters here (resources/): they are that FMU's
 #: defaults, so a tool that sets no parameter still runs the case.
@@ -284,6 +304,9 @@ class Model(ABC):
         #: messages for the host at warning level, drained by the adapter after each call
         self.warnings: list[str] = []
         self._fresh = False
+        #: where the numerics run (`quietly`); entered while one of this model's calls runs
+        self._quiet = _quiet_context()
+        self._quiet_entered = False
         #: the step sizes whose limits were checked, each with the core they were checked for
         self._limits_checked: dict[float, Any] = {}
         self._access: dict[tuple[int, str, bytes], _Access] = {}
@@ -623,8 +646,7 @@ class Model(ABC):
         An overflow while it is built (a history too large for its transforms) is not printed
         by numpy: the outputs it makes non-finite are reported by `refresh`."""
         if self.core is None:
-            with np.errstate(over="ignore", invalid="ignore"):
-                self.core = self.make_core()
+            self.core = self.quietly(self.make_core)
             self._core_key = self._parameters_key()
             self.core_built()
         return self.core
@@ -652,9 +674,22 @@ class Model(ABC):
     def refresh(self) -> None:
         """Compute the outputs from the core and the inputs into the store; InputError naming
         the input that made one of them non-finite (an overflow)."""
-        # An overflow is detected and reported below, not printed by numpy.
-        with np.errstate(over="ignore", invalid="ignore"):
-            self._refresh()
+        self.quietly(self._refresh)
+
+    def quietly(self, fn: Callable[..., _T], *args: Any) -> _T:
+        """fn(*args) with numpy's overflow and invalid warnings off: an overflow is detected and
+        reported by the model (`refresh`), not printed by numpy. In the model's own context on
+        numpy 2 (the host's error state is never touched); calls within it run as they are."""
+        if self._quiet_entered:
+            return fn(*args)
+        if self._quiet is None:  # numpy 1: the error state is the thread's
+            with np.errstate(over="ignore", invalid="ignore"):
+                return fn(*args)
+        self._quiet_entered = True
+        try:
+            return self._quiet.run(fn, *args)
+        finally:
+            self._quiet_entered = False
 
     def _refresh(self) -> None:
         self.ensure_core()
@@ -765,12 +800,14 @@ class Model(ABC):
         t, h = float(t), float(h)
         self._check_step(t, h)
         try:
-            with np.errstate(over="ignore", invalid="ignore"):
-                self.advance(t, h)
-                self.time = t + h
-                self._refresh()  # an output that overflowed ends the step with an error
+            self.quietly(self._advance_and_refresh, t, h)
         finally:
             self.rates[:] = 0.0  # FMI: input derivatives hold for one step
+
+    def _advance_and_refresh(self, t: float, h: float) -> None:
+        self.advance(t, h)
+        self.time = t + h
+        self._refresh()  # an output that overflowed ends the step with an error
 
     # -- FMU state ------------------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:

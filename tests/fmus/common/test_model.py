@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -200,6 +201,40 @@ def test_an_overflow_names_the_value_farthest_above_its_usual_size(
     with pytest.raises(InputError) as err:
         run()
     assert culprit in str(err.value) and "non-finite" in str(err.value)
+
+
+@pytest.mark.parametrize("errstate", ["context", "thread"])
+def test_an_overflow_is_the_models_error_whatever_the_hosts_numpy_error_state(errstate):
+    """The model's numerics run with overflow and invalid ignored (in a context of its own on
+    numpy 2, or np.errstate on numpy 1's per-thread state): a host that raises on every
+    floating-point error, or turns warnings into errors, still gets the model's InputError, and
+    its own error state is as it was afterwards."""
+    m = AgentsModel(SIZES)
+    if errstate == "thread":
+        m._quiet = None  # numpy 1's way
+    m.set_parameters({"Gamma[1,1]": 40.0})
+    m.initialize()
+    m.step(0.0, 0.01)
+    m.set_real(m.layout.vrs(["y[1]"]), [1e308])
+    with warnings.catch_warnings(), np.errstate(all="raise"):
+        warnings.simplefilter("error")
+        host = np.geterr()
+        with pytest.raises(InputError, match=r"y\[1\]: = 1e\+308 made \S+ non-finite"):
+            m.step(0.01, 0.01)
+        assert np.geterr() == host
+
+
+def test_the_models_numerics_leave_the_hosts_error_state_alone():
+    """Stepping a model, reading its outputs and building its core change nothing in the
+    caller's numpy error state, and a call inside another runs as it is (no nesting error)."""
+    before = np.geterr()
+    m = PlantModel(SIZES)
+    m.initialize()
+    m.step(0.0, 0.01)
+    m.set_real(m.layout.vrs(["theta[1]"]), [0.4])
+    m.get_real(m.layout.vrs(["y[1]"]))
+    assert m.quietly(m.quietly, np.geterr)["over"] == "ignore"
+    assert np.geterr() == before
 
 
 def test_an_overflow_from_a_history_table_names_the_table(tmp_path):
