@@ -52,6 +52,8 @@ _BDF_A = 1.0 / (_GAMMA * (2.0 - _GAMMA))
 _BDF_B = (1.0 - _GAMMA) ** 2 / (_GAMMA * (2.0 - _GAMMA))
 #: stage factors kept, by (dt, m): a variable communication step recurs on a few sizes
 _MAX_FACTORS = 16
+#: history shapes whose loads are kept (a table's rows are used two at a time, in order)
+_MAX_HISTORY_LOADS = 4
 #: Above this many cells the rows of a transform go one by one: numpy's batched real FFT is
 #: slower than separate ones once a row no longer fits the caches (measured: 2 rows of 2·8000).
 _BATCH_CELLS = 6000
@@ -121,6 +123,8 @@ class PlantCore:
         self._analysis = 2.0 / cfg.n_cells  # c = (2/N)·DST-I(w)
         self._norm_weights = 0.5 * cfg.n_cells * self._mu  # wᵀMw = Σ (N/2) μ_k c_k²
         self._stages: dict[tuple[float, int], _Stages] = {}
+        #: a3·M·φ_k as zero-padded drive rows, per shape k of the history (`_history_load`)
+        self._history_loads: dict[int, np.ndarray] = {}
         self._buffer = HistoryBuffer(cfg.n_unknowns, cfg.delay.tau_max, cfg.dt_max)
         self._buffer.push(self.t0, dst1_of_padded(padded(self._history(self.t0)), self._analysis))
         self._full: np.ndarray | None = None
@@ -337,7 +341,7 @@ class PlantCore:
         else:
             z = np.zeros((rows, 2 * n_cells))
         for r, x in past:
-            load = padded(a3 * mass_matvec(self._history(x), self.dx))
+            load = self._history_load(x)
             # Stage 2j + 1 belongs to row 2j; stage 2j to row 2j (as s0) and 2j − 1 (as s1).
             for target in (r - 1,) if r % 2 else (r, r - 1):
                 if 0 <= target < rows:
@@ -417,6 +421,25 @@ class PlantCore:
 
     def _history(self, t: float) -> np.ndarray:
         return np.asarray(self.cfg.history(t - self.t0, self.nodes, self.cfg.l), dtype=float)
+
+    def _history_load(self, t: float) -> np.ndarray:
+        """a3·M·φ(t − t0) as a zero-padded drive row: φ = Σ_k a_k(t)·φ_k (`history.terms`), and
+        a3·M·φ_k is made once per shape k (the few last used are kept: a table's rows go by)."""
+        load: np.ndarray | None = None
+        for k, weight in self.cfg.history.terms(t - self.t0):
+            base = self._history_loads.get(k)
+            if base is None:
+                if len(self._history_loads) >= _MAX_HISTORY_LOADS:
+                    self._history_loads.pop(next(iter(self._history_loads)))
+                shape = self.cfg.history.shape(k, self.nodes, self.cfg.l)
+                base = padded(self.cfg.a3 * mass_matvec(np.asarray(shape, dtype=float), self.dx))
+                base.flags.writeable = False
+                self._history_loads[k] = base
+            if load is None:
+                load = weight * base
+            else:
+                load += weight * base
+        return np.zeros(2 * self.cfg.n_cells) if load is None else load
 
     def _factors(self, dt: float, m: int) -> _Stages:
         st = self._stages.get((dt, m))

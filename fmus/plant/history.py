@@ -14,26 +14,49 @@ from fmus.common.errors import ConfigError, require_finite
 HISTORY_KINDS = ("paper", "zero", "mode", "table")
 
 
-@dataclass(frozen=True)
-class PaperHistory:
-    """φ(t, x) = 2·sin(πx/l)·e^{−7x}·(t + 2): the paper's history (w(0,·) peaks near 0.64)."""
+class _Terms:
+    """φ(t, x) = Σ_k a_k(t)·φ_k(x) over a few fixed shapes φ_k: `terms(t)` gives the pairs
+    (k, a_k(t)) and `shape(k, x, l)` gives φ_k. A user of φ at many times (the plant's loads
+    for t < τ) keeps what it derives from each φ_k, linear in φ, and combines it per time."""
+
+    def terms(self, t: float) -> tuple[tuple[int, float], ...]:
+        raise NotImplementedError
+
+    def shape(self, k: int, x: np.ndarray, l: float) -> np.ndarray:
+        raise NotImplementedError
 
     def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
         """φ(t, x) at the points x [m]."""
-        return 2.0 * np.sin(np.pi * x / l) * np.exp(-7.0 * x) * (t + 2.0)
+        out = np.zeros_like(x, dtype=float)
+        for k, a in self.terms(t):
+            out += a * self.shape(k, x, l)
+        return out
 
 
 @dataclass(frozen=True)
-class ZeroHistory:
+class PaperHistory(_Terms):
+    """φ(t, x) = 2·sin(πx/l)·e^{−7x}·(t + 2): the paper's history (w(0,·) peaks near 0.64)."""
+
+    def terms(self, t: float) -> tuple[tuple[int, float], ...]:
+        """One shape, times (t + 2)."""
+        return ((0, t + 2.0),)
+
+    def shape(self, k: int, x: np.ndarray, l: float) -> np.ndarray:
+        """2·sin(πx/l)·e^{−7x}."""
+        return 2.0 * np.sin(np.pi * x / l) * np.exp(-7.0 * x)
+
+
+@dataclass(frozen=True)
+class ZeroHistory(_Terms):
     """φ ≡ 0."""
 
-    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
-        """φ(t, x) = 0."""
-        return np.zeros_like(x, dtype=float)
+    def terms(self, t: float) -> tuple[tuple[int, float], ...]:
+        """No term."""
+        return ()
 
 
 @dataclass(frozen=True)
-class ModeHistory:
+class ModeHistory(_Terms):
     """φ(t, x) = amp·e^{lam·t}·sin(k·π·x/l): a single Dirichlet mode growing at rate lam [1/s]."""
 
     amp: float = 1.0
@@ -46,13 +69,17 @@ class ModeHistory:
         if int(self.k) != self.k or self.k < 1:
             raise ConfigError("history_k", f"= {self.k} is invalid: the mode number must be ≥ 1")
 
-    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
-        """φ(t, x) at the points x [m]."""
-        return self.amp * math.exp(self.lam * t) * np.sin(self.k * np.pi * x / l)
+    def terms(self, t: float) -> tuple[tuple[int, float], ...]:
+        """One shape, times amp·e^{lam·t}."""
+        return ((0, self.amp * math.exp(self.lam * t)),)
+
+    def shape(self, k: int, x: np.ndarray, l: float) -> np.ndarray:
+        """sin(k·π·x/l)."""
+        return np.sin(self.k * np.pi * x / l)
 
 
 @dataclass(frozen=True)
-class TableHistory:
+class TableHistory(_Terms):
     """φ from a table: values[i, j] = φ(times[i], xs[j]); linear in t and x, zero outside xs."""
 
     times: tuple[float, ...]
@@ -90,16 +117,18 @@ class TableHistory:
         """(first, last) table position [m]."""
         return float(self._x[0]), float(self._x[-1])
 
-    def __call__(self, t: float, x: np.ndarray, l: float) -> np.ndarray:
-        """φ(t, x): linear in t between rows, linear in x, zero outside the positions."""
+    def terms(self, t: float) -> tuple[tuple[int, float], ...]:
+        """Linear in t between the two rows around t (the first or last row beyond them)."""
         if self._t.size == 1:
-            row = self._v[0]
-        else:
-            i = int(np.clip(np.searchsorted(self._t, t) - 1, 0, self._t.size - 2))
-            s = (t - self._t[i]) / (self._t[i + 1] - self._t[i])
-            s = min(max(s, 0.0), 1.0)
-            row = (1.0 - s) * self._v[i] + s * self._v[i + 1]
-        return np.interp(x, self._x, row, left=0.0, right=0.0)
+            return ((0, 1.0),)
+        i = int(np.clip(np.searchsorted(self._t, t) - 1, 0, self._t.size - 2))
+        s = (t - self._t[i]) / (self._t[i + 1] - self._t[i])
+        s = min(max(s, 0.0), 1.0)
+        return ((i, 1.0 - s), (i + 1, s))
+
+    def shape(self, k: int, x: np.ndarray, l: float) -> np.ndarray:
+        """Row k, linear in x, zero outside the positions."""
+        return np.interp(x, self._x, self._v[k], left=0.0, right=0.0)
 
 
 History = PaperHistory | ZeroHistory | ModeHistory | TableHistory
