@@ -38,6 +38,7 @@ from fmus.plant.space import (
     mass_matvec,
     padded,
     probe_field,
+    rfft,
     sine_eigenvalues,
 )
 
@@ -169,7 +170,7 @@ class PlantCore:
             z[1:n_cells] = self._buffer.latest
             # Into the same buffers every time (they stay in the caches); the ends stay 0.
             full = self._full_buffer
-            spectrum = np.fft.rfft(z, out=self._nodal_spectrum)
+            spectrum = rfft(z, self._nodal_spectrum)
             np.negative(spectrum[1:n_cells].imag, out=full[1:n_cells])
             self._full = full
         return self._full
@@ -357,9 +358,9 @@ class PlantCore:
             spectrum = self._spectra[rows] = np.empty((rows, n_cells + 1), dtype=complex)
         if n_cells > _BATCH_CELLS:
             for r in range(rows):
-                np.fft.rfft(z[r], out=spectrum[r])
+                rfft(z[r], spectrum[r])
         else:
-            np.fft.rfft(z, out=spectrum)
+            rfft(z, spectrum)
         return spectrum[:, 1:n_cells].imag
 
     def _tr_bdf2(

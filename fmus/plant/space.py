@@ -18,8 +18,12 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 
 def hat_antiderivative(s: np.ndarray) -> np.ndarray:
@@ -38,6 +42,50 @@ def padded(x: np.ndarray) -> np.ndarray:
     z = np.zeros((*x.shape[:-1], 2 * (n + 1)))
     z[..., 1 : n + 1] = x
     return z
+
+
+def _numpy_rfft(z: np.ndarray, out: np.ndarray) -> np.ndarray:
+    return np.fft.rfft(z, out=out)
+
+
+def choose_rfft(module: Any) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """rfft(z, out): the real FFT of rows z of even length along the last axis, into out.
+
+    numpy 2's np.fft.rfft is a Python wrapper around the gufunc `rfft_n_even` of
+    numpy.fft._pocketfft_umath (`module`): called directly, with its core dimension the last
+    axis and the unit scale, it gives the same numbers and saves the wrapper's argument
+    handling (about 2 µs of a 10 µs transform of 2·1200 points, two per step). It is used
+    when it gives np.fft.rfft's result to the bit on a probe; otherwise (numpy 1, or a numpy
+    whose private gufunc differs) np.fft.rfft itself."""
+    fn = getattr(module, "rfft_n_even", None)
+    if fn is None:
+        return _numpy_rfft
+    probe = np.cos(np.arange(24.0).reshape(2, 12))
+    try:
+        got = np.empty((2, 7), dtype=complex)
+        fn(probe, 1.0, out=got)
+        ok = np.array_equal(got, np.fft.rfft(probe))
+    except Exception:  # any failure of a private function means: use the public one
+        ok = False
+    if not ok:
+        return _numpy_rfft
+    return functools.partial(_gufunc_rfft, fn)
+
+
+def _gufunc_rfft(fn: Any, z: np.ndarray, out: np.ndarray) -> np.ndarray:
+    return fn(z, 1.0, out=out)
+
+
+def _private_pocketfft() -> Any:
+    try:
+        from numpy.fft import _pocketfft_umath  # type: ignore[attr-defined]
+    except ImportError:
+        return None
+    return _pocketfft_umath
+
+
+#: rfft(z, out) for rows of even length (`choose_rfft`): the plant's transforms.
+rfft = choose_rfft(_private_pocketfft())
 
 
 def dst1_of_padded(z: np.ndarray, scale: float = 1.0) -> np.ndarray:

@@ -14,18 +14,21 @@ import pytest
 import scipy.fft
 import scipy.sparse.linalg as spla
 
+from fmus.plant import space
 from fmus.plant.config import PlantConfig
 from fmus.plant.core import _BDF_A, _BDF_B, _D, _GAMMA, PlantCore
 from fmus.plant.delay import ConstantDelay, SineDelay
 from fmus.plant.space import (
     box_drive,
     box_load,
+    choose_rfft,
     dst1,
     mass_and_stiffness,
     mass_matvec,
     padded,
     point_values,
     probe_field,
+    rfft,
     sine_eigenvalues,
     stiffness_matvec,
 )
@@ -39,6 +42,47 @@ def test_dst1_matches_scipy(n):
     assert np.max(np.abs(got - ref)) < 1e-13 * np.max(np.abs(ref))
     # Its own inverse up to 2/(n + 1).
     assert np.max(np.abs(dst1(got) * 2.0 / (n + 1) - x)) < 1e-13 * np.max(np.abs(x))
+
+
+def test_the_transform_is_numpys_rfft_to_the_bit():
+    """The plant's rfft (numpy's gufunc, called directly where it matches) gives
+    np.fft.rfft's numbers exactly: one row, a batch of rows, a row of a batch."""
+    if int(np.__version__.split(".")[0]) >= 2:  # numpy 2 has the gufunc: it is the one used
+        assert rfft is not space._numpy_rfft
+    rng = np.random.default_rng(5)
+    for shape in [(2400,), (2, 2400), (3, 62), (1, 16)]:
+        z = rng.normal(size=shape)
+        out = np.empty((*shape[:-1], shape[-1] // 2 + 1), dtype=complex)
+        rfft(z, out)
+        assert np.array_equal(out, np.fft.rfft(z))
+        if len(shape) == 2:
+            row = np.empty(shape[-1] // 2 + 1, dtype=complex)
+            rfft(z[-1], row)
+            assert np.array_equal(row, np.fft.rfft(z[-1]))
+
+
+class _Wrong:
+    """A private gufunc that does something else (as a later numpy's might)."""
+
+    @staticmethod
+    def rfft_n_even(z, fct, out):
+        out[...] = 0.0
+        return out
+
+
+class _Raising:
+    @staticmethod
+    def rfft_n_even(z, fct, out):
+        raise TypeError("takes other arguments")
+
+
+@pytest.mark.parametrize("module", [None, object(), _Wrong, _Raising])
+def test_without_a_matching_private_gufunc_the_public_rfft_is_used(module):
+    fn = choose_rfft(module)
+    z = np.random.default_rng(2).normal(size=(2, 40))
+    out = np.empty((2, 21), dtype=complex)
+    fn(z, out)
+    assert np.array_equal(out, np.fft.rfft(z))
 
 
 @pytest.mark.parametrize("n_cells", [40, 201])
