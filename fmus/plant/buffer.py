@@ -87,6 +87,8 @@ class HistoryBuffer:
         self._start = 0
         self._count = 0
         self._live: weakref.WeakSet[BufferCheckpoint] = weakref.WeakSet()
+        #: the slot `next_row` handed out (None once pushed, grown, rolled back or restored)
+        self._next: np.ndarray | None = None
 
     def checkpoint(self) -> BufferCheckpoint:
         """The contents now, restorable by `rollback` (copy on write: no rows copied yet)."""
@@ -96,6 +98,7 @@ class HistoryBuffer:
 
     def rollback(self, cp: BufferCheckpoint) -> None:
         """Return to the contents of `cp` (bit-exact); `cp` stays usable."""
+        self._next = None
         if not cp.attached_to(self):
             arrays = cp.to_arrays()
             self.restore(arrays["times"], arrays["coefficients"])
@@ -161,22 +164,40 @@ class HistoryBuffer:
         """The i-th stored time, oldest first (negative i counts from the newest)."""
         return self._times[self._phys(i % self._count)]
 
-    def push(self, t: float, w: np.ndarray) -> None:
-        """Append w at time t (> every stored time), dropping rows no delay can reach."""
-        # The oldest row is kept while the next one is still later than t − τ_max, so any
-        # lookup in [t − τ_max, t] has a row on each side to interpolate between.
-        while self._count >= 2 and self._times[self._phys(1)] <= t - self._tau_max:
-            self._start = self._phys(1)
-            self._count -= 1
+    def next_row(self) -> np.ndarray:
+        """The slot the next `push` fills, writable: a new row computed into it is pushed
+        without a copy (it holds no stored row, and the checkpoints have taken what it held).
+        Valid until the next push, rollback or restore."""
         if self._count == self.capacity:
             self._grow()
         k = self._phys(self._count)
         self._keep(k)
-        self._fields[k] = w
+        self._next = self._fields[k]
+        return self._next
+
+    def push(self, t: float, w: np.ndarray) -> None:
+        """Append w at time t (> every stored time), dropping rows no delay can reach; w may
+        be the `next_row` slot, which is then kept as it is."""
+        # The oldest row is kept while the next one is still later than t − τ_max, so any
+        # lookup in [t − τ_max, t] has a row on each side to interpolate between.
+        # (Dropping rows moves the start, not the slot after the newest row.)
+        while self._count >= 2 and self._times[self._phys(1)] <= t - self._tau_max:
+            self._start = self._phys(1)
+            self._count -= 1
+        if w is not self._next:
+            if self._count == self.capacity:
+                self._grow()
+            k = self._phys(self._count)
+            self._keep(k)
+            self._fields[k] = w
+        else:
+            k = self._phys(self._count)
+        self._next = None
         self._times[k] = float(t)
         self._count += 1
 
     def _grow(self) -> None:
+        self._next = None
         self._detach_all()  # the ring is reallocated: checkpoints take their rows now
         fields = self.ordered_fields()
         times = self.ordered_times().tolist()
@@ -219,6 +240,7 @@ class HistoryBuffer:
 
     def restore(self, times: np.ndarray, fields: np.ndarray) -> None:
         """Replace the contents by `fields` at `times` (oldest first), keeping the capacity."""
+        self._next = None
         self._detach_all()
         n = times.size
         if n > self.capacity:

@@ -136,6 +136,7 @@ class PlantCore:
         #: the forward transforms' output, by number of rows (reused every step)
         self._spectra: dict[int, np.ndarray] = {}
         self._zeros = np.zeros(cfg.n_agents)
+        self._scratch = np.empty(cfg.n_unknowns)  # the step's products (`_tr_bdf2`)
         self.theta_box = np.zeros(cfg.n_agents)
         self._outside_reported: set[int] = set()
         # The box edges θ − ε, θ + ε: the outputs that move with θ (one add fills both rows).
@@ -370,25 +371,33 @@ class PlantCore:
         td: list[float | None],
         known: np.ndarray | None,
     ) -> np.ndarray:
-        """One TR-BDF2 step over times = (s0, s0 + γ·dt, s1), from the newest stored row."""
-        c0 = self._buffer.latest
+        """One TR-BDF2 step over times = (s0, s0 + γ·dt, s1), from the newest stored row.
+
+        The result is written into the buffer's next row (`HistoryBuffer.next_row`: pushed
+        without a copy), the products into one scratch row: a step allocates no row."""
+        buf, tmp = self._buffer, self._scratch
+        c0 = buf.latest
         s0, s1 = times[0], times[2]
-        c1 = st.P * c0
+        c1 = np.multiply(st.P, c0, out=buf.next_row())
         if known is not None:
-            c1 += st.Qd * known[0]
-            c1 += st.qd * known[1]
+            c1 += np.multiply(st.Qd, known[0], out=tmp)
+            c1 += np.multiply(st.qd, known[1], out=tmp)
         if td[0] is None and td[1] is None and td[2] is None:
             return c1
         x0, xg, x1 = td
         if not ((xg is not None and xg > s0) or (x1 is not None and x1 > s0)):
             # The common case: every delayed time is in the stored past.
-            at = self._buffer.at
+            at = buf.at
             d0 = None if x0 is None else at(x0)
             dg = None if xg is None else at(xg)
-            if d0 is not None or dg is not None:
-                c1 += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
+            if d0 is not None and dg is not None:
+                c1 += np.multiply(st.Qa, np.add(d0, dg, out=tmp), out=tmp)
+            elif d0 is not None:
+                c1 += np.multiply(st.Qa, d0, out=tmp)
+            elif dg is not None:
+                c1 += np.multiply(st.Qa, dg, out=tmp)
             if x1 is not None:
-                c1 += st.qa * at(x1)
+                c1 += np.multiply(st.qa, at(x1), out=tmp)
             return c1
         c_end = self._extrapolate(s1)
         for _ in range(2):

@@ -121,6 +121,34 @@ def test_a_checkpoint_survives_any_order_of_steps_rollbacks_and_reads():
             core.step(j * 0.01, 0.01, th, thd, u)
 
 
+def test_a_row_computed_into_the_next_slot_is_pushed_as_it_is():
+    """next_row hands out the slot after the newest row: a row written there is pushed without
+    a copy, a full ring grows first, and a checkpoint that held the slot keeps its row."""
+    buf = HistoryBuffer(3, 0.0, 1.0)  # no delay: 4 rows, the oldest dropped as they go
+    for k in range(4):
+        buf.push(float(k), np.full(3, float(k)))
+    cp, held = buf.checkpoint(), buf.ordered_fields()
+    for k in range(4, 9):
+        row = buf.next_row()
+        row[:] = 10.0 * k
+        buf.push(float(k), row)
+        assert buf.latest is not row and np.array_equal(buf.latest, np.full(3, 10.0 * k))
+    buf.next_row()[:] = -1.0  # handed out, then not used: a pushed array is copied
+    buf.push(9.0, np.full(3, 90.0))
+    assert np.array_equal(buf.latest, np.full(3, 90.0)) and buf.capacity == 4
+    buf.rollback(cp)
+    assert np.array_equal(buf.ordered_fields(), held)
+    full = HistoryBuffer(3, 100.0, 10.0)  # keeps every row: a full ring grows for the slot
+    for k in range(full.capacity):
+        full.push(float(k), np.full(3, float(k)))
+    cap = full.capacity
+    row = full.next_row()
+    row[:] = 7.0
+    full.push(float(cap), row)
+    assert full.capacity > cap and np.array_equal(full.latest, np.full(3, 7.0))
+    assert np.array_equal(full.ordered_times(), np.arange(cap + 1.0))
+
+
 def test_snapshot_restore_is_bit_exact():
     core = PlantCore(PlantConfig(delay=SineDelay(1.0, 0.3, 1.0)))
     th, thd, u = np.array([0.2, 0.8]), np.array([0.1, -0.1]), np.array([-1.0, -2.0])
