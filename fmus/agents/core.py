@@ -487,9 +487,13 @@ class AgentsCore:
         )
         self._wall_reported: set[int] = set()
 
-    def outputs(self, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray) -> AgentsOutputs:
-        """θ, θ', u = −Γy over N_i and f, from the current state and the given inputs."""
-        y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
+    def outputs(
+        self, y: np.ndarray, w_minus: np.ndarray, w_plus: np.ndarray, *, checked: bool = False
+    ) -> AgentsOutputs:
+        """θ, θ', u = −Γy over N_i and f, from the current state and the given inputs
+        (`checked`: the caller has made sure they are finite float arrays of shape (n,))."""
+        if not checked:
+            y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
         u, field = feedback_and_field(self.cfg, self.theta, y, w_minus, w_plus)
         return AgentsOutputs(
             theta=self.theta,
@@ -505,16 +509,23 @@ class AgentsCore:
         w_minus: np.ndarray,
         w_plus: np.ndarray,
         rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        *,
+        checked: bool = False,
     ) -> list[str]:
         """Advance h seconds with the inputs held, or ramped at `rates` = (ẏ, ẇ−, ẇ+).
 
         The neighbour sets are those of the step's start. Returns the warnings to log once.
+        `checked`: the caller has made sure the inputs and rates are finite float arrays of
+        shape (n,).
         """
         if not (math.isfinite(h) and h > 0.0):
             raise InputError("communicationStepSize", f"= {h} must be finite and > 0")
         if rates is None:
-            y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
+            if not checked:
+                y, w_minus, w_plus = self._inputs(y, w_minus, w_plus)
             dy = dwm = dwp = np.zeros_like(y)
+        elif checked:
+            dy, dwm, dwp = rates
         else:
             y, w_minus, w_plus, dy, dwm, dwp = self._inputs(y, w_minus, w_plus, *rates)
         cfg = self.cfg

@@ -9,11 +9,14 @@ from typing import Any, ClassVar
 
 from fmus.agents.core import AgentsCore, AgentsOutputs, fastest_vehicle, interval_count
 from fmus.agents.params import AGENTS_PARAMETERS, agents_config
+from fmus.common.errors import all_finite
 from fmus.common.model import Dep, Model, Var, params
 from fmus.common.steps import step_count
 
 _AGENT = ("n",)
 _FIELD = (Dep("y", "all"), Dep("w_minus"), Dep("w_plus"))
+#: the inputs, in the table's order (consecutive in the store: `Model.rows`)
+_INPUTS = ("y", "w_minus", "w_plus")
 
 VARIABLES: tuple[Var, ...] = (
     *params(AGENTS_PARAMETERS),
@@ -65,8 +68,14 @@ class AgentsModel(Model):
     def _input_rates(self) -> tuple[Any, Any, Any]:
         return self.rate_block("y"), self.rate_block("w_minus"), self.rate_block("w_plus")
 
+    def _finite(self, rates: bool = False) -> bool:
+        """The inputs (their derivatives with `rates`) are all finite: one check of the block
+        that holds them. The core then takes them as checked; else it names the culprit."""
+        return all_finite(self.rows(_INPUTS, rates))
+
     def compute_outputs(self) -> AgentsOutputs:
-        return self.ensure_core().outputs(*self._inputs())  # fields named as the outputs
+        # fields named as the outputs
+        return self.ensure_core().outputs(*self._inputs(), checked=self._finite())
 
     def internal_steps(self, h: float) -> float:
         """The check intervals of advance(): ⌈h/dt_max⌉, or more where a stiff vehicle needs
@@ -90,4 +99,7 @@ class AgentsModel(Model):
         return text
 
     def advance(self, t: float, h: float) -> None:
-        self.warnings.extend(self.core.step(h, *self._inputs(), self._input_rates()))
+        checked = self._finite() and self._finite(rates=True)
+        self.warnings.extend(
+            self.core.step(h, *self._inputs(), self._input_rates(), checked=checked)
+        )

@@ -16,6 +16,7 @@ It imports numpy and the standard library only.
 from __future__ import annotations
 
 import contextvars
+import itertools
 import json
 import math
 from abc import ABC, abstractmethod
@@ -321,6 +322,7 @@ class Model(ABC):
         }
         # The views `block` returns, made once: numbers as views into their store.
         self._views: dict[str, Any] = {}
+        self._rows: dict[tuple[tuple[str, ...], bool], np.ndarray] = {}
         for var in self.variables:
             kind, sl = self.layout.blocks[var.name]
             if kind != "String" and var.shape:
@@ -417,6 +419,26 @@ class Model(ABC):
         """The input derivatives of input `base` (one that accepts them): a view into the
         store, shaped as declared (zero unless set for the coming step)."""
         return self._rate_views[base]
+
+    def rows(self, bases: tuple[str, ...], rates: bool = False) -> np.ndarray:
+        """The Real variables `bases`, consecutive in the store and of one size, as the rows of
+        one (k, size) view of the values (of the input derivatives with `rates`): one check of
+        it covers them all. Made once per call site's bases."""
+        key = (bases, rates)
+        view = self._rows.get(key)
+        if view is None:
+            blocks = [self.layout.blocks[b] for b in bases]
+            slices = [sl for _, sl in blocks]
+            if (
+                any(kind != "Real" for kind, _ in blocks)
+                or any(a.stop != b.start for a, b in itertools.pairwise(slices))
+                or len({sl.stop - sl.start for sl in slices}) != 1
+            ):
+                raise ValueError(f"{', '.join(bases)} are not consecutive Real blocks of one size")
+            store = self.rates if rates else self.reals
+            view = store[slices[0].start : slices[-1].stop].reshape(len(bases), -1)
+            self._rows[key] = view
+        return view
 
     def parameters(self) -> dict[str, Any]:
         """Every parameter element by FMI name, as Python scalars."""

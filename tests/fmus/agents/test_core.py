@@ -211,6 +211,21 @@ def test_nan_input_is_refused():
     assert core.theta.tolist() == [0.2, 0.8]
 
 
+def test_inputs_the_caller_checked_give_the_same_numbers():
+    """checked=True (the model has checked its input block) only skips the check."""
+    y, wm, wp = np.array([0.04, 0.01]), np.array([0.6, 0.02]), np.array([0.5, 0.01])
+    rates = (np.array([-0.01, 0.002]), np.array([-0.1, 0.0]), np.array([0.05, 0.01]))
+    a, b = AgentsCore(AgentsConfig()), AgentsCore(AgentsConfig())
+    for _ in range(3):
+        a.step(0.01, y, wm, wp, rates)
+        b.step(0.01, y, wm, wp, rates, checked=True)
+        assert np.array_equal(a.theta, b.theta) and np.array_equal(a.theta_dot, b.theta_dot)
+        a.step(0.01, y, wm, wp)
+        b.step(0.01, y, wm, wp, checked=True)
+        got, want = b.outputs(y, wm, wp, checked=True), a.outputs(y, wm, wp)
+        assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+
+
 def test_ramped_inputs_match_fine_held_steps():
     """step(h, …, rates) with y(s) = y + ẏ s equals the limit of short held steps."""
     cfg = AgentsConfig()

@@ -36,6 +36,38 @@ def test_value_references_follow_the_table_and_each_type_has_its_slots():
     )
 
 
+def test_consecutive_blocks_are_rows_of_one_view_and_others_are_refused():
+    m = AgentsModel(SIZES)
+    rows = m.rows(("y", "w_minus", "w_plus"))
+    rates = m.rows(("y", "w_minus", "w_plus"), rates=True)
+    m.set_real(m.layout.vrs(["w_minus[2]", "w_plus[1]"]), [3.0, 4.0])
+    m.set_real_input_derivatives(m.layout.vrs(["y[1]"]), [5.0])
+    assert rows.shape == (3, 2) and rows[1, 1] == 3.0 and rows[2, 0] == 4.0
+    assert rates[0, 0] == 5.0 and np.count_nonzero(rates) == 1
+    assert m.rows(("y", "w_minus", "w_plus")) is rows  # made once
+    for bad in (("y", "w_plus"), ("w_plus", "y"), ("theta", "R")):
+        with pytest.raises(ValueError, match="not consecutive Real blocks of one size"):
+            m.rows(bad)
+
+
+@pytest.mark.parametrize(
+    ("name", "rate", "key"),
+    [("w_plus[2]", False, "w_plus[2]"), ("w_minus[1]", True, "dw_minus/dt[1]")],
+)
+def test_a_non_finite_agents_input_or_rate_is_named(name, rate, key):
+    """The model checks its input block at once; the core then names the culprit."""
+    m = AgentsModel(SIZES)
+    m.initialize()
+    vr = m.layout.vrs([name])
+    if rate:
+        m.set_real_input_derivatives(vr, [math.inf])
+    else:
+        m.set_real(vr, [math.nan])
+    with pytest.raises(InputError) as err:
+        m.step(0.0, 0.01)
+    assert err.value.key == key and "not finite" in str(err.value)
+
+
 def test_whole_blocks_are_read_and_written_and_outputs_follow_the_inputs():
     m = PlantModel(SIZES)
     m.initialize()
