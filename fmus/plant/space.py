@@ -156,16 +156,42 @@ def box_load(theta: float, eps: float, dx: float, n_cells: int) -> tuple[int, np
     return j_lo - 1, vals
 
 
+class _BoxLayout:
+    """What `box_drive` needs of (ε, dx, N), made once: the box's half-width in cells, the window
+    of span nodes from a box's first one (int64) with the (2, span) offsets −k and 2ε/dx − k that
+    turn its left edge in that cell into (a − x_k)/dx and (b − x_k)/dx, and the rows' layout in
+    the scatter (each row's margin and width), with each row list's first indices."""
+
+    def __init__(self, eps: float, dx: float, n_cells: int) -> None:
+        self.half = eps / dx
+        self.span = math.ceil(2.0 * self.half) + 3
+        self.margin = self.span + 1  # nodes from −margin on land in the row's own left margin
+        self.width = self.margin + max(2 * n_cells, n_cells + self.span + 3)
+        # a wholly beyond an end stays wholly beyond it: the clamp of a box's left edge
+        self.lo, self.hi = -2.0 * self.half - 2.0, n_cells + 1.0
+        k = np.arange(self.span)
+        offsets = np.stack((-k, 2.0 * self.half - k)).astype(float)
+        for a in (k, offsets):
+            a.flags.writeable = False
+        self.window, self.offsets = k, offsets
+        self._bases: dict[bytes, np.ndarray] = {}
+
+    def bases(self, row: np.ndarray) -> np.ndarray:
+        """(row·width + margin)[:, None]: where each row's scatter starts (per row list)."""
+        key = row.tobytes()
+        base = self._bases.get(key)
+        if base is None:
+            if len(self._bases) >= 16:
+                self._bases.clear()
+            base = self._bases[key] = (np.asarray(row, dtype=np.int64) * self.width)[:, None]
+            base += self.margin
+            base.flags.writeable = False
+        return base
+
+
 @functools.lru_cache(maxsize=8)
-def _window(span: int, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """The nodes 0, 1, …, span − 1 of a box's window from its first one (int64), and the
-    (2, span) offsets −k and width − k that turn a box's left edge in its first cell into
-    (a − x_k)/dx and (b − x_k)/dx on it (both read-only)."""
-    k = np.arange(span)
-    offsets = np.stack((-k, width - k)).astype(float)
-    for a in (k, offsets):
-        a.flags.writeable = False
-    return k, offsets
+def _box_layout(eps: float, dx: float, n_cells: int) -> _BoxLayout:
+    return _BoxLayout(eps, dx, n_cells)
 
 
 def box_drive(
@@ -185,34 +211,34 @@ def box_drive(
     so every box gets that window at once, both edges in one array, and one bincount sums the
     windows into their rows: O(span) per box, whatever n_cells. Only the interior nodes
     1..N−1 are unknowns: the others (the box partly or wholly beyond an end) are dropped.
-    Terms that share a row are summed.
+    Terms that share a row are summed. θ is finite.
     """
-    length = 2 * n_cells
-    half = eps / dx
-    span = math.ceil(2.0 * half) + 3
-    margin = span + 1  # nodes from −margin on land in the row's own left margin
-    width = margin + max(length, n_cells + span + 3)
-    window, offsets = _window(span, 2.0 * half)
-    # The box's left edge in cells; a box wholly beyond an end stays wholly beyond it (np.clip
-    # costs several times np.maximum + np.minimum on arrays this small).
+    box = _box_layout(eps, dx, n_cells)
+    # The box's left edge in cells, clamped where a box is far beyond an end (Python's min and
+    # max of the list say when, for less than the clamp costs on arrays this small).
     a = theta * (1.0 / dx)
-    a -= half
-    np.maximum(a, -2.0 * half - 2.0, out=a)
-    np.minimum(a, n_cells + 1.0, out=a)
+    a -= box.half
+    edges = a.ravel().tolist()
+    if min(edges) < box.lo or max(edges) > box.hi:
+        np.maximum(a, box.lo, out=a)
+        np.minimum(a, box.hi, out=a)
     first = np.floor(a)
     # (a − x_j)/dx and (b − x_j)/dx on the window, as (…, 2, span); C(s) − 1/2 = s·(1 − |s|/2)
     # on [−1, 1], and the two edges' difference is g/dx.
-    s = (a - first)[..., None, None] + offsets
+    s = (a - first)[..., None, None] + box.offsets
     np.maximum(s, -1.0, out=s)
     np.minimum(s, 1.0, out=s)
     s *= 1.0 - 0.5 * np.abs(s)
     g = s[..., 1, :] - s[..., 0, :]
     g *= (u * dx)[..., None]
-    at = (first.astype(np.int64) + (row * width + margin)[:, None])[..., None] + window
+    at = first.astype(np.int64)
+    at += box.bases(row)
+    at = at[..., None] + box.window
+    width, margin = box.width, box.margin
     out = np.bincount(at.ravel(), weights=g.ravel(), minlength=n_rows * width)
-    out = out.reshape(n_rows, width)[:, margin : margin + length]
+    out = out.reshape(n_rows, width)[:, margin : margin + 2 * n_cells]
     out[:, 0] = 0.0  # the end nodes and beyond are no unknowns
-    out[:, n_cells : n_cells + span + 2] = 0.0
+    out[:, n_cells : n_cells + box.span + 2] = 0.0
     return out
 
 
@@ -231,8 +257,15 @@ def nodal_interpolation(full: np.ndarray, dx: float, xs: np.ndarray) -> np.ndarr
 def cell_offsets(xs: np.ndarray, dx: float, n_cells: int) -> tuple[np.ndarray, np.ndarray]:
     """(j, f): the cell j of each point x (clamped to [0, l]; the last cell holds l) and the
     offset f = x/dx − j ∈ [0, 1] in it."""
-    x = np.minimum(np.maximum(xs / dx, 0.0), n_cells)
-    j = np.minimum(x.astype(np.int64), n_cells - 1)
+    x = xs / dx
+    # Python's min and max of the list say whether a clamp is needed, for less than the
+    # clamps cost on the few points probed every step (xs finite).
+    values = x.ravel().tolist()
+    if values and (min(values) < 0.0 or max(values) >= n_cells):
+        x = np.minimum(np.maximum(x, 0.0), n_cells)
+        j = np.minimum(x.astype(np.int64), n_cells - 1)
+    else:
+        j = x.astype(np.int64)
     return j, x - j
 
 
