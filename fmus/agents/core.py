@@ -131,8 +131,16 @@ def fastest_vehicle(cfg: AgentsConfig) -> tuple[float, int]:
 
 def interval_count(cfg: AgentsConfig, h: float) -> float:
     """How many check intervals `advance` splits a step h into: ⌈h/dt_max⌉, and more where a
-    vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when the count overflows)."""
-    return step_count(max(h / cfg.dt_max, h * _rate_bound(cfg)))
+    vehicle's rate keeps ‖A‖·δ ≤ 1 (inf when the count overflows); kept per step size."""
+    memo = cfg.derived
+    key = ("intervals", h)
+    count = memo.get(key)
+    if count is None:
+        count = step_count(max(h / cfg.dt_max, h * _rate_bound(cfg)))
+        if len(memo) >= _MAX_PROPAGATORS:
+            memo.clear()
+        memo[key] = count
+    return count  # type: ignore[return-value]
 
 
 # -- events on the exact trajectory of one vehicle --------------------------------------------------

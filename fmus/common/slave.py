@@ -239,11 +239,17 @@ class TableSlave(Fmi2Slave):
             self.fail(f"{self.instance_name}: fmi2DoStep before fmi2ExitInitializationMode")
             return False
 
-        def run() -> bool:
+        # The guard written out (no closure per step); warnings are drained when there are some.
+        try:
             self.model.step(current_time, step_size)
-            return True
-
-        return bool(self._guard("fmi2DoStep", run, False))
+        except Exception as exc:
+            self._report("fmi2DoStep", exc)
+            ok = False
+        else:
+            ok = True
+        if self.model.warnings:
+            self._flush_warnings()
+        return ok
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         self._guard("fmi2SetReal", lambda: self.model.set_real(vrs, values))
@@ -271,10 +277,12 @@ class TableSlave(Fmi2Slave):
     def set_real_input_derivatives_from(self, vrs: memoryview, values: memoryview) -> None:
         """fmi2SetRealInputDerivatives of first derivatives from the host's arrays (the
         runtime's fast path: no lists built)."""
-        self._guard(
-            "fmi2SetRealInputDerivatives",
-            lambda: self.model.set_real_input_derivatives(vrs, np.asarray(values)),
-        )
+        try:
+            self.model.set_real_input_derivatives(vrs, np.asarray(values))
+        except Exception as exc:
+            self._report("fmi2SetRealInputDerivatives", exc)
+        if self.model.warnings:
+            self._flush_warnings()
 
     def set_real_input_derivatives(
         self, vrs: list[int], orders: list[int], values: list[float]
