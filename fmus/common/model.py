@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 TYPES = ("Real", "Integer", "Boolean", "String")
 
 _T = TypeVar("_T")
+_UINT32 = np.dtype(np.uint32)
 
 #: numpy 2 keeps its floating-point error state in a context variable, so a model can run its
 #: numerics in a context of its own where overflow and invalid are ignored, set once, instead
@@ -479,16 +480,20 @@ class Model(ABC):
 
     # -- block access by value reference ------------------------------------------------------
     def _resolve(self, vrs: Any, type_index: int) -> _Access:
-        # The runtime passes memoryviews of the host's arrays: their bytes are the key as they
-        # are, tagged with the item format (so 2 uint32 never read as 1 int64).
-        key: tuple[int, str, bytes]
+        # The runtime passes memoryviews of the host's arrays, or its own uint32 buffers: their
+        # bytes are the key as they are, tagged with the item format (so 2 uint32 never read
+        # as 1 int64; a buffer and a view of the same references share the key).
+        key: tuple[int, str, bytes] | None = None
         if isinstance(vrs, memoryview):
             key = (type_index, vrs.format, vrs.tobytes())
+        elif type(vrs) is np.ndarray and vrs.dtype == _UINT32 and vrs.ndim == 1:
+            key = (type_index, "I", vrs.tobytes())
+        if key is not None:
             hit = self._access.get(key)
             if hit is not None:
                 return hit
         arr = np.asarray(vrs, dtype=np.int64)
-        if not isinstance(vrs, memoryview):
+        if key is None:
             key = (type_index, "q", arr.tobytes())
             hit = self._access.get(key)
             if hit is not None:

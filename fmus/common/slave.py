@@ -122,6 +122,11 @@ class TableSlave(Fmi2Slave):
         self.model = self.model_class(build_sizes(resources), Path(resources or "."))
         # pythonfmu's own variable objects only describe the FMU (`to_xml`, at build time);
         # every FMI call at run time goes through the model's table, so they are made there.
+        # The buffers the runtime copies the host's arrays into and out of (`io_buffers`).
+        size = len(self.model.layout.elements)
+        self._io_refs = np.zeros(size, dtype=np.uint32)
+        self._io_values = np.zeros(size)
+        self._io_views: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # -- model description --------------------------------------------------------------------
     def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
@@ -253,6 +258,54 @@ class TableSlave(Fmi2Slave):
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
         self._guard("fmi2SetReal", lambda: self.model.set_real(vrs, values))
+
+    # -- the runtime's array calls through the model's own buffers ------------------------------
+    def io_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The value references (uint32) and values (float64), one slot per variable, that the
+        runtime copies a host's arrays into and out of for the calls `get_real_io`,
+        `set_real_io` and `set_real_input_derivatives_io`: no view of the host's memory is
+        made per call. The runtime holds them while this object lives: never replaced. A call
+        with more value references than they hold takes the memoryview path."""
+        return self._io_refs, self._io_values
+
+    def _io(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        views = self._io_views.get(n)
+        if views is None:
+            views = self._io_views[n] = (self._io_refs[:n], self._io_values[:n])
+        return views
+
+    def get_real_io(self, n: int) -> None:
+        """fmi2GetReal of the n value references in the buffers, into the values; NaN on
+        failure."""
+        refs, values = self._io(n)
+        try:
+            self.model.get_real_into(refs, values)
+        except Exception as exc:
+            self._report("fmi2GetReal", exc)
+            values[:] = np.nan
+        if self.model.warnings:
+            self._flush_warnings()
+
+    def set_real_io(self, n: int) -> None:
+        """fmi2SetReal of the n value references and values in the buffers."""
+        refs, values = self._io(n)
+        try:
+            self.model.set_real(refs, values)
+        except Exception as exc:
+            self._report("fmi2SetReal", exc)
+        if self.model.warnings:
+            self._flush_warnings()
+
+    def set_real_input_derivatives_io(self, n: int) -> None:
+        """fmi2SetRealInputDerivatives (first order) of the n value references and values in
+        the buffers."""
+        refs, values = self._io(n)
+        try:
+            self.model.set_real_input_derivatives(refs, values)
+        except Exception as exc:
+            self._report("fmi2SetRealInputDerivatives", exc)
+        if self.model.warnings:
+            self._flush_warnings()
 
     def set_real_from(self, vrs: memoryview, values: memoryview) -> None:
         """fmi2SetReal from the host's arrays (the runtime's fast path: no lists built)."""

@@ -16,6 +16,13 @@
  *    "<instance>: <fmi2Call>: <ExceptionType>: <message>" and the innermost traceback frames.
  *    do_step returning False is fmi2Discard (the gateway makes it fmi2Error if an error was
  *    logged), as in pythonfmu.
+ *  - The fastest path, looked up once per model object: io_buffers() -> (refs, values), two
+ *    one-dimensional writable buffers of equal length (uint32 'I', float64 'd') that the
+ *    bridge holds while that object is the instance. fmi2GetReal, fmi2SetReal and first-order
+ *    fmi2SetRealInputDerivatives of at most that many references copy the host's arrays into
+ *    them and call get_real_io(n), set_real_io(n) or set_real_input_derivatives_io(n) (the
+ *    values copied back after a get): no view of the host's memory is made. Longer calls take
+ *    the paths below.
  *  - Optional fast paths, looked up once per model object: get_real_into(vrs, out) and
  *    set_real_from(vrs, values) receive memoryviews of the host's arrays (vrs: read-only,
  *    format 'I'; out: writable 'd'; values: read-only 'd'), made with PyMemoryView_FromMemory
@@ -48,6 +55,11 @@ struct DpsSlave {
     PyObject *kwargs;    /* the constructor's arguments, for fmi2Reset */
     PyObject *resources; /* the resources folder as put on sys.path */
     int getRealInto, setRealFrom, inputDerivatives, inputDerivativesFrom, outputDerivatives;
+    /* The model object's own buffers for the array calls (io_buffers(): value references 'I'
+     * and values 'd', ioCap of each), held while that object is the instance: the host's
+     * arrays are copied into and out of them, so such a call makes no views. ioCap 0: none. */
+    Py_buffer ioRefs, ioValues;
+    size_t ioCap;
     char *name; /* the host's instance name, for messages */
     DpsLogFn log;
     void *logContext;
@@ -374,6 +386,21 @@ static PyObject *br_name(PyObject **slot, const char *text)
 }
 
 static PyObject *s_nameRelease, *s_nameGetRealInto, *s_nameSetRealFrom, *s_nameSetRatesFrom;
+static PyObject *s_nameGetRealIo, *s_nameSetRealIo, *s_nameSetRatesIo;
+
+/* instance.<name>(n) through vectorcall, for the io calls; new reference or NULL with an
+ * exception set. */
+static PyObject *br_call_n(PyObject *instance, PyObject *name, size_t n)
+{
+    PyObject *count = name != NULL ? PyLong_FromSize_t(n) : NULL;
+    PyObject *args[2] = {instance, count};
+    PyObject *r = NULL;
+    if (count != NULL) {
+        r = PyObject_VectorcallMethod(name, args, 2 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL);
+        Py_DECREF(count);
+    }
+    return r;
+}
 
 /* instance.<name>(a, b) through vectorcall; new reference or NULL with an exception set. */
 static PyObject *br_call2(PyObject *instance, PyObject *name, PyObject *a, PyObject *b)
@@ -470,8 +497,63 @@ static int br_has(PyObject *instance, const char *name)
     return has;
 }
 
+/* Let go of the model object's io buffers (with the GIL held). */
+static void br_io_release(DpsSlave *s)
+{
+    if (s->ioCap > 0) {
+        PyBuffer_Release(&s->ioRefs);
+        PyBuffer_Release(&s->ioValues);
+        s->ioCap = 0;
+    }
+}
+
+/* One buffer of io_buffers(): one-dimensional, C-contiguous, writable, items of `format` and
+ * `size` bytes; 0 (and nothing held) otherwise. */
+static int br_io_take(PyObject *array, Py_buffer *view, const char *format, Py_ssize_t size)
+{
+    if (PyObject_GetBuffer(array, view, PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) != 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    if (view->ndim != 1 || view->itemsize != size || view->format == NULL || strcmp(view->format, format) != 0) {
+        PyBuffer_Release(view);
+        return 0;
+    }
+    return 1;
+}
+
+/* Take the model object's io buffers when it offers both, of one length; else none (the calls
+ * take their memoryview or list paths). */
+static void br_io_attach(DpsSlave *s)
+{
+    PyObject *pair;
+    br_io_release(s);
+    if (!br_has(s->instance, "io_buffers") || !br_has(s->instance, "get_real_io") ||
+        !br_has(s->instance, "set_real_io") || !br_has(s->instance, "set_real_input_derivatives_io")) {
+        return;
+    }
+    pair = PyObject_CallMethod(s->instance, "io_buffers", NULL);
+    if (pair != NULL && PyTuple_Check(pair) && PyTuple_GET_SIZE(pair) == 2) {
+        if (br_io_take(PyTuple_GET_ITEM(pair, 0), &s->ioRefs, "I", (Py_ssize_t)sizeof(fmi2ValueReference))) {
+            if (br_io_take(PyTuple_GET_ITEM(pair, 1), &s->ioValues, "d", (Py_ssize_t)sizeof(fmi2Real))) {
+                if (s->ioRefs.shape[0] == s->ioValues.shape[0] && s->ioRefs.shape[0] > 0) {
+                    s->ioCap = (size_t)s->ioRefs.shape[0];
+                } else {
+                    PyBuffer_Release(&s->ioValues);
+                    PyBuffer_Release(&s->ioRefs);
+                }
+            } else {
+                PyBuffer_Release(&s->ioRefs);
+            }
+        }
+    }
+    Py_XDECREF(pair);
+    PyErr_Clear();
+}
+
 static void br_refresh_capabilities(DpsSlave *s)
 {
+    br_io_attach(s);
     s->getRealInto = br_has(s->instance, "get_real_into");
     s->setRealFrom = br_has(s->instance, "set_real_from");
     s->inputDerivatives = br_has(s->instance, "set_real_input_derivatives");
@@ -687,6 +769,7 @@ static void br_slave_free(DpsSlave *s)
     Py_CLEAR(s->cls);
     Py_CLEAR(s->kwargs);
     Py_CLEAR(s->resources);
+    br_io_release(s);
     if (s->instance != NULL) {
         PyObject *instance = s->instance;
         s->instance = NULL;
@@ -899,7 +982,17 @@ static fmi2Status br_get_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
     }
-    if (s->getRealInto) {
+    if (s->ioCap > 0 && nvr <= s->ioCap) {
+        /* Through the model's own buffers: the references in, the values out. */
+        PyObject *r;
+        memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
+        r = br_call_n(s->instance, br_name(&s_nameGetRealIo, "get_real_io"), nvr);
+        ok = r != NULL;
+        if (ok) {
+            memcpy(value, s->ioValues.buf, nvr * sizeof value[0]);
+        }
+        Py_XDECREF(r);
+    } else if (s->getRealInto) {
         PyObject *r = br_call_views(s, br_name(&s_nameGetRealInto, "get_real_into"), vr, nvr, value, 1);
         ok = r != NULL;
         Py_XDECREF(r);
@@ -976,7 +1069,11 @@ static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
     }
-    if (s->setRealFrom) {
+    if (s->ioCap > 0 && nvr <= s->ioCap) {
+        memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
+        memcpy(s->ioValues.buf, value, nvr * sizeof value[0]);
+        r = br_call_n(s->instance, br_name(&s_nameSetRealIo, "set_real_io"), nvr);
+    } else if (s->setRealFrom) {
         r = br_call_views(s, br_name(&s_nameSetRealFrom, "set_real_from"), vr, nvr, value, 0);
     } else {
         r = br_set_list(s, "set_real", vr, nvr, br_real_list(value, nvr));
@@ -1288,14 +1385,22 @@ static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference
     if (!br_enter(s, call, &gil)) {
         return fmi2Error;
     }
-    if (s->inputDerivativesFrom) {
-        /* First derivatives only (the usual call): the host's arrays as views, no lists. Any
-         * other order takes the general path, whose method names it. */
+    if (s->inputDerivativesFrom || s->ioCap > 0) {
+        /* First derivatives only (the usual call): through the model's own buffers, or the
+         * host's arrays as views; no lists. Any other order takes the general path, whose
+         * method names it. */
         size_t i = 0;
         while (i < nvr && order[i] == 1) {
             ++i;
         }
-        if (i == nvr) {
+        if (i == nvr && s->ioCap > 0 && nvr <= s->ioCap) {
+            memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
+            memcpy(s->ioValues.buf, value, nvr * sizeof value[0]);
+            r = br_call_n(s->instance, br_name(&s_nameSetRatesIo, "set_real_input_derivatives_io"), nvr);
+            Py_XDECREF(r);
+            return br_leave(s, call, r != NULL, gil);
+        }
+        if (i == nvr && s->inputDerivativesFrom) {
             r = br_call_views(s, br_name(&s_nameSetRatesFrom, "set_real_input_derivatives_from"), vr, nvr,
                               value, 0);
             Py_XDECREF(r);

@@ -36,6 +36,27 @@ def test_value_references_follow_the_table_and_each_type_has_its_slots():
     )
 
 
+def test_references_as_the_runtimes_buffers_or_views_share_one_lookup():
+    """uint32 arrays (the runtime's io buffers) and 'I' memoryviews of the same references are
+    one key; int64 arrays and lists another; all read the same values."""
+    m = PlantModel(SIZES)
+    m.initialize()
+    names = ["y[2]", "w_norm", "u[1]"]
+    refs = m.layout.vrs(names)
+    as_u32 = np.asarray(refs, dtype=np.uint32)
+    before = len(m._access)
+    got = [
+        m.get_real(as_u32),
+        m.get_real(memoryview(as_u32.copy())),
+        m.get_real([int(r) for r in refs]),
+        m.get_real(np.asarray(refs, dtype=np.int64)),
+    ]
+    assert all(np.array_equal(g, got[0]) for g in got)
+    assert len(m._access) == before + 2
+    with pytest.raises(InputError, match="does not exist"):
+        m.get_real(np.array([10**6], dtype=np.uint32))
+
+
 def test_consecutive_blocks_are_rows_of_one_view_and_others_are_refused():
     m = AgentsModel(SIZES)
     rows = m.rows(("y", "w_minus", "w_plus"))

@@ -17,7 +17,7 @@ def probe_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Every probe of gwprobes, built once per session."""
     return {
         name: build_probe(name, tmp_path_factory.mktemp(f"probe_{name}"))
-        for name in ("GwFull", "GwFast", "GwInfo")
+        for name in ("GwFull", "GwFast", "GwInfo", "GwIo")
     }
 
 

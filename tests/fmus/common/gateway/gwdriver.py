@@ -519,6 +519,49 @@ def _get_string(host: Host, c, name: str) -> bytes:
     return values[0]
 
 
+def scenario_io(spec: dict) -> dict:
+    """Which path each Real call takes with the io buffers of each kind (GwIo), and what it
+    gives: by instance name, the kind of buffers io_buffers() returns."""
+    report: dict = {}
+    host = Host(spec["io"])
+    u = host.refs("u0", "u1", "u2")
+    y = host.refs("y0", "y1", "y2")
+    for kind in spec["kinds"]:
+        c = host.instantiate(kind.encode())
+        if not c:
+            report[kind] = {"instantiate": host.logs[-3:]}
+            continue
+        for call in (("SetupExperiment", c, 0, 0.0, 0.0, 0, 0.0), ("EnterInitializationMode", c)):
+            host.call(*call)
+        host.call("ExitInitializationMode", c)
+        seen = {}
+        seen["set"] = host.call("SetReal", c, u, 3, (c_double * 3)(1.5, -2.0, 0.25))[0]
+        seen["set_path"] = _get_string(host, c, "seen").decode()
+        seen["rates"] = host.call(
+            "SetRealInputDerivatives", c, u, 2, (c_int * 2)(1, 1), (c_double * 2)(0.5, 0.25)
+        )[0]
+        seen["rates_path"] = _get_string(host, c, "seen").decode()
+        seen["rates2"] = host.call(
+            "SetRealInputDerivatives", c, u, 1, (c_int * 1)(2), (c_double * 1)(9.0)
+        )[0]
+        seen["rates2_path"] = _get_string(host, c, "seen").decode()
+        host.call("DoStep", c, 0.0, 0.1, 1)
+        out = (c_double * 3)()
+        seen["get"] = host.call("GetReal", c, y, 3, out)[0]
+        seen["get_path"] = _get_string(host, c, "seen").decode()
+        seen["y"] = list(out)
+        # More references than the buffers hold (repeats are allowed): the views take them.
+        many = host.refs("y2", "y0", "y1", "y0", "y2")
+        out5 = (c_double * 5)()
+        seen["get5"] = host.call("GetReal", c, many, 5, out5)[0]
+        seen["get5_path"] = _get_string(host, c, "seen").decode()
+        seen["y5"] = list(out5)
+        seen["set0"] = host.call("SetReal", c, u, 0, (c_double * 1)())[0]
+        report[kind] = seen
+        host.free(c)
+    return report
+
+
 def scenario_protocol(spec: dict) -> dict:
     """The bridge's protocol details, observed through fmpy's raw calls."""
     import threading
@@ -614,6 +657,7 @@ def scenario_reproducer(spec: dict) -> dict:
 SCENARIOS = {
     "reproducer": scenario_reproducer,
     "protocol": scenario_protocol,
+    "io": scenario_io,
     "rollback": scenario_rollback,
     "table": scenario_table,
     "sequence": scenario_sequence,

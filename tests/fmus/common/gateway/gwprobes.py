@@ -4,6 +4,8 @@
   makes do_step return False (fmi2Discard) or raise, for the state machine and misuse tests.
 - `GwFast` has the optional fast paths (get_real_into / set_real_from) and records what the
   bridge handed it; it has no Boolean variable.
+- `GwIo` has the io buffers (io_buffers, get_real_io, …), good or of a kind the bridge must
+  refuse by instance name, and the memoryview paths beside them; it records which path ran.
 - `GwInfo` reports the interpreter it runs in (String output `pyinfo`), for the start-up tests.
 """
 
@@ -151,6 +153,98 @@ FAST_SOURCE = textwrap.dedent(
     '''
 )
 
+IO_SOURCE = textwrap.dedent(
+    '''
+    """The io path: io_buffers() and get_real_io / set_real_io / set_real_input_derivatives_io,
+    with the memoryview paths for longer calls; `seen` says which path each call took."""
+
+    import numpy as np
+    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+    from pythonfmu.enums import Fmi2Initial
+
+    # gwprobes.DECLARE
+
+    def _readonly(a):
+        a.flags.writeable = False
+        return a
+
+
+    #: io_buffers() by instance name: what the bridge must take, or refuse (then the views)
+    BUFFERS = {
+        "good": lambda: (np.zeros(3, dtype=np.uint32), np.zeros(3)),
+        "float32": lambda: (np.zeros(3, dtype=np.uint32), np.zeros(3, dtype=np.float32)),
+        "int64": lambda: (np.zeros(3, dtype=np.int64), np.zeros(3)),
+        "lengths": lambda: (np.zeros(3, dtype=np.uint32), np.zeros(2)),
+        "strided": lambda: (np.zeros(6, dtype=np.uint32)[::2], np.zeros(3)),
+        "readonly": lambda: (np.zeros(3, dtype=np.uint32), _readonly(np.zeros(3))),
+        "list": lambda: [np.zeros(3, dtype=np.uint32), np.zeros(3)],
+        "raises": None,
+    }
+
+
+    class GwIo(Fmi2Slave):
+        """Three inputs u_i and outputs y_i = 10 u_i; io buffers of 3 (of the kind the
+        instance is named after)."""
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            self.values = np.zeros(6)
+            self.rates = np.zeros(6)
+            self.seen = ""
+            for i in range(3):
+                self.register_variable(
+                    Real(f"u{i}", causality=Fmi2Causality.input, getter=lambda i=i: self.values[i])
+                )
+            for i in range(3):
+                self.register_variable(
+                    output(
+                        Real,
+                        f"y{i}",
+                        initial=Fmi2Initial.calculated,
+                        getter=lambda i=i: self.values[3 + i],
+                    )
+                )
+            self.register_variable(reported("seen"))
+            make = BUFFERS.get(self.instance_name, BUFFERS["good"])
+            self._make = make
+
+        def io_buffers(self):
+            if self._make is None:
+                raise RuntimeError("no buffers")
+            made = self._make()
+            self.refs, self.vals = made
+            return made
+
+        def get_real_io(self, n):
+            self.seen = f"io get {n}"
+            self.vals[:n] = self.values[self.refs[:n]]
+
+        def set_real_io(self, n):
+            self.seen = f"io set {n}"
+            self.values[self.refs[:n]] = self.vals[:n]
+
+        def set_real_input_derivatives_io(self, n):
+            self.seen = f"io rates {n}"
+            self.rates[self.refs[:n]] = self.vals[:n]
+
+        def get_real_into(self, vrs, out):
+            self.seen = f"views get {len(vrs)}"
+            np.frombuffer(out, dtype=np.float64)[:] = self.values[np.frombuffer(vrs, np.uint32)]
+
+        def set_real_from(self, vrs, values):
+            self.seen = f"views set {len(vrs)}"
+            self.values[np.frombuffer(vrs, np.uint32)] = np.frombuffer(values, np.float64)
+
+        def set_real_input_derivatives(self, vrs, orders, values):
+            self.seen = f"lists rates {len(vrs)}"
+            self.rates[vrs] = values
+
+        def do_step(self, current_time, step_size):
+            self.values[3:] = 10.0 * self.values[:3] + self.rates[:3]
+            return True
+    '''
+)
+
 INFO_SOURCE = textwrap.dedent(
     '''
     """Reports the interpreter it runs in."""
@@ -214,6 +308,7 @@ PROBES = {
     "GwFull": ("gw_full_probe", FULL_SOURCE),
     "GwFast": ("gw_fast_probe", FAST_SOURCE),
     "GwInfo": ("gw_info_probe", INFO_SOURCE),
+    "GwIo": ("gw_io_probe", IO_SOURCE),
 }
 
 

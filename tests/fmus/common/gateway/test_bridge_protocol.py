@@ -20,6 +20,39 @@ def test_fast_paths_get_memoryviews_of_the_hosts_arrays(protocol):
     assert protocol["seen_get"] == "vrs:memoryview:I:True:3 out:memoryview:d:False:3"
 
 
+IO_KINDS = ("good", "float32", "int64", "lengths", "strided", "readonly", "list", "raises")
+
+
+@pytest.fixture(scope="module")
+def io(probe_fmus, tmp_path_factory) -> dict:
+    spec = {"io": str(probe_fmus["GwIo"]), "kinds": list(IO_KINDS)}
+    return run_driver("io", spec, tmp_path_factory.mktemp("io"))
+
+
+def test_the_models_io_buffers_carry_the_calls_that_fit_them(io):
+    """With io_buffers() of 3, calls of up to 3 references go through them; a longer one,
+    or derivatives of another order, take the views and lists; every value is right."""
+    seen = io["good"]
+    assert seen["set"] == seen["rates"] == seen["rates2"] == seen["get"] == seen["get5"] == 0
+    assert seen["set_path"] == "io set 3" and seen["get_path"] == "io get 3"
+    assert seen["rates_path"] == "io rates 2" and seen["rates2_path"] == "lists rates 1"
+    # y = 10 u + u̇ (u̇0 was set to 9 last, by the order-2 call's list path)
+    assert seen["y"] == [15.0 + 9.0, -20.0 + 0.25, 2.5]
+    assert seen["get5_path"] == "views get 5" and seen["y5"] == [2.5, 24.0, -19.75, 24.0, 2.5]
+    assert seen["set0"] == 0
+
+
+@pytest.mark.parametrize("kind", [k for k in IO_KINDS if k != "good"])
+def test_buffers_the_bridge_cannot_use_leave_the_views(io, kind):
+    """Buffers of another item type, of unequal lengths, not contiguous, read-only, not a
+    tuple, or an io_buffers() that raises: the bridge takes none, and the views serve."""
+    seen = io[kind]
+    assert seen["set"] == seen["get"] == 0, seen
+    assert seen["set_path"] == "views set 3" and seen["get_path"] == "views get 3"
+    assert seen["rates_path"] == "lists rates 2"
+    assert seen["y"] == [15.0 + 9.0, -20.0 + 0.25, 2.5]
+
+
 def test_a_view_kept_by_the_model_is_released_after_the_call(protocol):
     assert protocol["seen_step"] == "kept view released"
 
