@@ -484,10 +484,10 @@ class Model(ABC):
         # bytes are the key as they are, tagged with the item format (so 2 uint32 never read
         # as 1 int64; a buffer and a view of the same references share the key).
         key: tuple[int, str, bytes] | None = None
-        if isinstance(vrs, memoryview):
-            key = (type_index, vrs.format, vrs.tobytes())
-        elif type(vrs) is np.ndarray and vrs.dtype == _UINT32 and vrs.ndim == 1:
+        if type(vrs) is np.ndarray and vrs.dtype == _UINT32 and vrs.ndim == 1:
             key = (type_index, "I", vrs.tobytes())
+        elif isinstance(vrs, memoryview):
+            key = (type_index, vrs.format, vrs.tobytes())
         if key is not None:
             hit = self._access.get(key)
             if hit is not None:
@@ -615,8 +615,11 @@ class Model(ABC):
         self.reals.take(access.slots, out=out, mode="clip")
 
     def set_real(self, vrs: Any, values: Any) -> None:
-        """Set Real parameters or inputs."""
-        self._set(vrs, values, _REAL)
+        """Set Real parameters or inputs (`_set` for Reals, in one frame: called every step)."""
+        access = self._resolve(vrs, _REAL)
+        self._check_settable(access)
+        self.reals[access.slots] = values
+        self._after_set(access)
 
     def set_real_input_derivatives(self, vrs: Any, values: Any) -> None:
         """First time derivatives of Real inputs, for the next step only."""

@@ -277,7 +277,7 @@ class TableSlave(Fmi2Slave):
     def get_real_io(self, n: int) -> None:
         """fmi2GetReal of the n value references in the buffers, into the values; NaN on
         failure."""
-        refs, values = self._io(n)
+        refs, values = self._io_views.get(n) or self._io(n)
         try:
             self.model.get_real_into(refs, values)
         except Exception as exc:
@@ -288,7 +288,7 @@ class TableSlave(Fmi2Slave):
 
     def set_real_io(self, n: int) -> None:
         """fmi2SetReal of the n value references and values in the buffers."""
-        refs, values = self._io(n)
+        refs, values = self._io_views.get(n) or self._io(n)
         try:
             self.model.set_real(refs, values)
         except Exception as exc:
@@ -299,7 +299,7 @@ class TableSlave(Fmi2Slave):
     def set_real_input_derivatives_io(self, n: int) -> None:
         """fmi2SetRealInputDerivatives (first order) of the n value references and values in
         the buffers."""
-        refs, values = self._io(n)
+        refs, values = self._io_views.get(n) or self._io(n)
         try:
             self.model.set_real_input_derivatives(refs, values)
         except Exception as exc:

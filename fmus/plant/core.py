@@ -104,6 +104,7 @@ class _Stages:
     Qa: np.ndarray
     qa: np.ndarray
     offsets: np.ndarray  # stage offsets from t: s0, s0 + γ·dt, s1, …, h
+    offset_list: list[float]  # the same, as Python floats
     use_offsets: np.ndarray  # (3m,) the stage offsets of the drive rows' terms …
     use_rows: np.ndarray  # … and the row each goes to: s0, sγ → 2j; s1 → 2j + 1
 
@@ -287,7 +288,7 @@ class PlantCore:
         warnings = self._outside_warnings(theta)
         m = int(step_count(h / self.cfg.dt_max))  # the model checked it is finite
         st = self._factors(h / m, m)
-        times = (t + st.offsets).tolist()
+        times = [t + offset for offset in st.offset_list]  # 2m + 1 floats: a list is quicker
         times[-1] = t + h
         td, known = self._forcing(times, st, ins)
         for j in range(m):
@@ -476,6 +477,7 @@ class PlantCore:
                 Qa=a3mu * big_q,
                 qa=a3mu * q,
                 offsets=offsets,
+                offset_list=offsets.tolist(),
                 use_offsets=offsets[uses],
                 use_rows=np.stack((2 * j, 2 * j, 2 * j + 1), axis=1).ravel(),
             )

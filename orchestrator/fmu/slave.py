@@ -18,7 +18,7 @@ from ctypes import byref, c_double, c_int, c_uint, c_void_p
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 from fmpy import calloc, free, read_model_description
@@ -232,8 +232,12 @@ class FmuSlave:
         status = fn(self._component, *args)
         self.call_seconds += time.perf_counter() - t0
         if status > _WARNING:
-            self._terminable = False
-            raise FmuError(self.name, name, int(status), self.messages_since_mark())
+            self._failed(name, status)
+
+    def _failed(self, name: str, status: int) -> NoReturn:
+        """FmuError for the call `name` that returned `status`, with the FMU's messages."""
+        self._terminable = False
+        raise FmuError(self.name, name, int(status), self.messages_since_mark())
 
     # -- typed access by name ---------------------------------------------------------------------
     def set_values(self, values: Mapping[str, Any]) -> None:
@@ -295,27 +299,37 @@ class FmuSlave:
         self.call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
         self._terminable = True
 
+    # The three array calls of every step, each in one frame (their block, then `_raw`'s work
+    # written out): the master makes eleven such calls per step.
     def set(self, names: tuple[str, ...], values: np.ndarray | list[float]) -> None:
-        block = self._block(names)
+        block = self._blocks.get(names) or self._block(names)
         block.view[:] = values
-        self._raw("fmi2SetReal", self._set_real, block.vrs, block.n, block.values)
+        self._mark = len(self.log)
+        t0 = time.perf_counter()
+        status = self._set_real(self._component, block.vrs, block.n, block.values)
+        self.call_seconds += time.perf_counter() - t0
+        if status > _WARNING:
+            self._failed("fmi2SetReal", status)
 
     def get(self, names: tuple[str, ...]) -> np.ndarray:
-        block = self._block(names)
-        self._raw("fmi2GetReal", self._get_real, block.vrs, block.n, block.values)
+        block = self._blocks.get(names) or self._block(names)
+        self._mark = len(self.log)
+        t0 = time.perf_counter()
+        status = self._get_real(self._component, block.vrs, block.n, block.values)
+        self.call_seconds += time.perf_counter() - t0
+        if status > _WARNING:
+            self._failed("fmi2GetReal", status)
         return block.view.copy()
 
     def set_rates(self, names: tuple[str, ...], values: np.ndarray) -> None:
-        block = self._block(names)
+        block = self._blocks.get(names) or self._block(names)
         block.view[:] = values
-        self._raw(
-            "fmi2SetRealInputDerivatives",
-            self._set_rates,
-            block.vrs,
-            block.n,
-            block.orders,
-            block.values,
-        )
+        self._mark = len(self.log)
+        t0 = time.perf_counter()
+        status = self._set_rates(self._component, block.vrs, block.n, block.orders, block.values)
+        self.call_seconds += time.perf_counter() - t0
+        if status > _WARNING:
+            self._failed("fmi2SetRealInputDerivatives", status)
 
     def do_step(self, t: float, h: float) -> None:
         self._raw("fmi2DoStep", self._do_step, t, h, 1)
