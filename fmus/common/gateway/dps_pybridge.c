@@ -388,6 +388,14 @@ static PyObject *br_name(PyObject **slot, const char *text)
 static PyObject *s_nameRelease, *s_nameGetRealInto, *s_nameSetRealFrom, *s_nameSetRatesFrom;
 static PyObject *s_nameGetRealIo, *s_nameSetRealIo, *s_nameSetRatesIo;
 
+/* Copy n items of `size` bytes (a host may pass NULL arrays with n = 0). */
+static void br_copy(void *to, const void *from, size_t n, size_t size)
+{
+    if (n > 0) {
+        memcpy(to, from, n * size);
+    }
+}
+
 /* instance.<name>(n) through vectorcall, for the io calls; new reference or NULL with an
  * exception set. */
 static PyObject *br_call_n(PyObject *instance, PyObject *name, size_t n)
@@ -985,11 +993,11 @@ static fmi2Status br_get_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
     if (s->ioCap > 0 && nvr <= s->ioCap) {
         /* Through the model's own buffers: the references in, the values out. */
         PyObject *r;
-        memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
+        br_copy(s->ioRefs.buf, vr, nvr, sizeof vr[0]);
         r = br_call_n(s->instance, br_name(&s_nameGetRealIo, "get_real_io"), nvr);
         ok = r != NULL;
         if (ok) {
-            memcpy(value, s->ioValues.buf, nvr * sizeof value[0]);
+            br_copy(value, s->ioValues.buf, nvr, sizeof value[0]);
         }
         Py_XDECREF(r);
     } else if (s->getRealInto) {
@@ -1070,8 +1078,8 @@ static fmi2Status br_set_real(DpsSlave *s, const fmi2ValueReference vr[], size_t
         return fmi2Error;
     }
     if (s->ioCap > 0 && nvr <= s->ioCap) {
-        memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
-        memcpy(s->ioValues.buf, value, nvr * sizeof value[0]);
+        br_copy(s->ioRefs.buf, vr, nvr, sizeof vr[0]);
+        br_copy(s->ioValues.buf, value, nvr, sizeof value[0]);
         r = br_call_n(s->instance, br_name(&s_nameSetRealIo, "set_real_io"), nvr);
     } else if (s->setRealFrom) {
         r = br_call_views(s, br_name(&s_nameSetRealFrom, "set_real_from"), vr, nvr, value, 0);
@@ -1394,8 +1402,8 @@ static fmi2Status br_set_input_derivatives(DpsSlave *s, const fmi2ValueReference
             ++i;
         }
         if (i == nvr && s->ioCap > 0 && nvr <= s->ioCap) {
-            memcpy(s->ioRefs.buf, vr, nvr * sizeof vr[0]);
-            memcpy(s->ioValues.buf, value, nvr * sizeof value[0]);
+            br_copy(s->ioRefs.buf, vr, nvr, sizeof vr[0]);
+            br_copy(s->ioValues.buf, value, nvr, sizeof value[0]);
             r = br_call_n(s->instance, br_name(&s_nameSetRatesIo, "set_real_input_derivatives_io"), nvr);
             Py_XDECREF(r);
             return br_leave(s, call, r != NULL, gil);
