@@ -385,30 +385,38 @@ class PlantCore:
             c1 += np.multiply(st.qd, known[1], out=tmp)
         if td[0] is None and td[1] is None and td[2] is None:
             return c1
-        x0, xg, x1 = td
+        xg, x1 = td[1], td[2]
         if not ((xg is not None and xg > s0) or (x1 is not None and x1 > s0)):
             # The common case: every delayed time is in the stored past.
             at = buf.at
-            d0 = None if x0 is None else at(x0)
-            dg = None if xg is None else at(xg)
-            if d0 is not None and dg is not None:
-                c1 += np.multiply(st.Qa, np.add(d0, dg, out=tmp), out=tmp)
-            elif d0 is not None:
-                c1 += np.multiply(st.Qa, d0, out=tmp)
-            elif dg is not None:
-                c1 += np.multiply(st.Qa, dg, out=tmp)
-            if x1 is not None:
-                c1 += np.multiply(st.qa, at(x1), out=tmp)
-            return c1
+            d0, dg, d1 = (None if x is None else at(x) for x in td)
+            return self._add_delayed(c1, st, d0, dg, d1)
         c_end = self._extrapolate(s1)
         for _ in range(2):
             d0, dg, d1 = (None if x is None else self._delayed(x, s0, s1, c_end) for x in td)
-            c_end = c1.copy()
-            if d0 is not None or dg is not None:
-                c_end += st.Qa * (dg if d0 is None else d0 if dg is None else d0 + dg)
-            if d1 is not None:
-                c_end += st.qa * d1
+            c_end = self._add_delayed(c1.copy(), st, d0, dg, d1)
         return c_end
+
+    def _add_delayed(
+        self,
+        c: np.ndarray,
+        st: _Stages,
+        d0: np.ndarray | None,
+        dg: np.ndarray | None,
+        d1: np.ndarray | None,
+    ) -> np.ndarray:
+        """c += Qa·(d0 + dγ) + qa·d1, the delayed terms at the stage times (None: none there),
+        the products in the scratch row; returns c."""
+        tmp = self._scratch
+        if d0 is not None and dg is not None:
+            c += np.multiply(st.Qa, np.add(d0, dg, out=tmp), out=tmp)
+        elif d0 is not None:
+            c += np.multiply(st.Qa, d0, out=tmp)
+        elif dg is not None:
+            c += np.multiply(st.Qa, dg, out=tmp)
+        if d1 is not None:
+            c += np.multiply(st.qa, d1, out=tmp)
+        return c
 
     def _delayed(self, td: float, s0: float, s1: float, c_end: np.ndarray) -> np.ndarray:
         """c(td) from the stored coefficients; inside the current step it interpolates towards
