@@ -23,7 +23,7 @@ DECLARE_HERE = "# gwprobes.DECLARE\n"
 #: The kinds of variable the probes declare.
 DECLARE = textwrap.dedent(
     """
-    from pythonfmu import Fmi2Causality, Fmi2Variability, String
+    from pythonfmu import Fmi2Causality, Fmi2Variability, Real, String
     from pythonfmu.enums import Fmi2Initial
 
 
@@ -42,6 +42,25 @@ DECLARE = textwrap.dedent(
         \"\"\"A String output the probe computes when asked: what it reports about itself.\"\"\"
         discrete = Fmi2Variability.discrete
         return output(String, name, variability=discrete, initial=Fmi2Initial.calculated, **kwargs)
+
+
+    def three_in_three_out(slave):
+        \"\"\"Real inputs u0..u2 and outputs y0..y2 over slave.values (6 floats: u, then y), and
+        the String output `seen`.\"\"\"
+        for i in range(3):
+            slave.register_variable(
+                Real(f"u{i}", causality=Fmi2Causality.input, getter=lambda i=i: slave.values[i])
+            )
+        for i in range(3):
+            slave.register_variable(
+                output(
+                    Real,
+                    f"y{i}",
+                    initial=Fmi2Initial.calculated,
+                    getter=lambda i=i: slave.values[3 + i],
+                )
+            )
+        slave.register_variable(reported("seen"))
     """
 )
 
@@ -98,8 +117,7 @@ FAST_SOURCE = textwrap.dedent(
     """The fast paths: get_real_into / set_real_from on memoryviews of the host's arrays."""
 
     import numpy as np
-    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
-    from pythonfmu.enums import Fmi2Initial
+    from pythonfmu import Fmi2Slave
 
     # gwprobes.DECLARE
 
@@ -111,20 +129,7 @@ FAST_SOURCE = textwrap.dedent(
             super().__init__(**kwargs)
             self.values = np.zeros(6)
             self.seen = ""
-            for i in range(3):
-                self.register_variable(
-                    Real(f"u{i}", causality=Fmi2Causality.input, getter=lambda i=i: self.values[i])
-                )
-            for i in range(3):
-                self.register_variable(
-                    output(
-                        Real,
-                        f"y{i}",
-                        initial=Fmi2Initial.calculated,
-                        getter=lambda i=i: self.values[3 + i],
-                    )
-                )
-            self.register_variable(reported("seen"))
+            three_in_three_out(self)
             self.kept = None
 
         def _describe(self, name, view):
@@ -159,8 +164,7 @@ IO_SOURCE = textwrap.dedent(
     with the memoryview paths for longer calls; `seen` says which path each call took."""
 
     import numpy as np
-    from pythonfmu import Fmi2Causality, Fmi2Slave, Real
-    from pythonfmu.enums import Fmi2Initial
+    from pythonfmu import Fmi2Slave
 
     # gwprobes.DECLARE
 
@@ -191,20 +195,7 @@ IO_SOURCE = textwrap.dedent(
             self.values = np.zeros(6)
             self.rates = np.zeros(6)
             self.seen = ""
-            for i in range(3):
-                self.register_variable(
-                    Real(f"u{i}", causality=Fmi2Causality.input, getter=lambda i=i: self.values[i])
-                )
-            for i in range(3):
-                self.register_variable(
-                    output(
-                        Real,
-                        f"y{i}",
-                        initial=Fmi2Initial.calculated,
-                        getter=lambda i=i: self.values[3 + i],
-                    )
-                )
-            self.register_variable(reported("seen"))
+            three_in_three_out(self)
             make = BUFFERS.get(self.instance_name, BUFFERS["good"])
             self._make = make
 
