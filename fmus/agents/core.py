@@ -92,8 +92,9 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-#: most propagators one configuration keeps (one per interval length in use)
-_MAX_PROPAGATORS = 64
+#: most entries one configuration's memo keeps (`AgentsConfig.derived`: a propagator per
+#: interval length and an interval count per step size in use)
+_MAX_DERIVED = 64
 
 
 def _propagator(cfg: AgentsConfig, delta: float) -> np.ndarray:
@@ -104,7 +105,7 @@ def _propagator(cfg: AgentsConfig, delta: float) -> np.ndarray:
         arrays = cfg.arrays
         e = expm(system_matrices(arrays.m, arrays.k, arrays.d) * delta)
         e.flags.writeable = False
-        if len(memo) >= _MAX_PROPAGATORS:
+        if len(memo) >= _MAX_DERIVED:
             memo.clear()
         memo[delta] = e
     return e  # type: ignore[return-value]
@@ -137,7 +138,7 @@ def interval_count(cfg: AgentsConfig, h: float) -> float:
     count = memo.get(key)
     if count is None:
         count = step_count(max(h / cfg.dt_max, h * _rate_bound(cfg)))
-        if len(memo) >= _MAX_PROPAGATORS:
+        if len(memo) >= _MAX_DERIVED:
             memo.clear()
         memo[key] = count
     return count  # type: ignore[return-value]
